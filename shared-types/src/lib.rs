@@ -12,8 +12,11 @@
 
 use iceoryx2::prelude::*;
 
+pub mod clock;
+pub mod wait;
+
 /// Bumped whenever any type in this crate changes size, order or meaning.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// History length the models consume, in steps of [`DT_S`].
 pub const T_H: usize = 10;
@@ -135,7 +138,7 @@ impl AgentState {
 
 /// One perception cycle, written by the perception side.
 #[derive(Debug, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.PerceptionSnapshot.v2")]
+#[type_name("hatn.PerceptionSnapshot.v3")]
 #[repr(C)]
 pub struct PerceptionSnapshot {
     /// [`LAYOUT_VERSION`] of the writer, checked by the daemon as a second line of defence.
@@ -190,10 +193,15 @@ pub mod status {
     pub const ADAPTED: u32 = 1 << 5;
     /// The agent's input had non-finite or out-of-range values; it was dropped, no prediction.
     pub const REJECTED_INVALID: u32 = 1 << 8;
-    /// The agent's track id appeared twice in the snapshot; later copies were dropped.
+    /// The agent's track id appeared more than once in the snapshot; this copy was dropped
+    /// (the first copy with believable values is kept).
     pub const REJECTED_DUPLICATE: u32 = 1 << 9;
     /// The agent's route was inferred online from its past (not known in advance).
     pub const ROUTE_INFERRED: u32 = 1 << 10;
+    /// The track's history was restarted at this snapshot: its motion since the last one was
+    /// impossible (a teleport, or the id reused by another object), so the old history was
+    /// dropped instead of mixed in.
+    pub const TRACK_RESTARTED: u32 = 1 << 11;
 
     /// Any rejection bit: the entry carries no usable prediction.
     pub const REJECTED_ANY: u32 = REJECTED_INVALID | REJECTED_DUPLICATE;
@@ -228,7 +236,7 @@ pub const NO_ROUTE: u32 = u32::MAX;
 
 /// The daemon's prediction for one agent.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.AgentPrediction.v2")]
+#[type_name("hatn.AgentPrediction.v3")]
 #[repr(C)]
 pub struct AgentPrediction {
     pub track_id: u32,
@@ -243,8 +251,8 @@ pub struct AgentPrediction {
     pub insertion: [f32; MAX_DIA],
     /// Predicted travelled distance along the path in 3 s (the SGN goal), metres; NaN if none.
     pub goal_distance_m: f32,
-    /// Stamp of the snapshot this prediction was made from.
     pub _reserved: u32,
+    /// Stamp of the snapshot this prediction was made from.
     pub source_stamp_ns: u64,
     pub modes: [Mode; MAX_MODES],
 }
@@ -272,7 +280,7 @@ pub mod frame_flags {
 
 /// All predictions made from one perception snapshot.
 #[derive(Debug, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.PredictionFrame.v2")]
+#[type_name("hatn.PredictionFrame.v3")]
 #[repr(C)]
 pub struct PredictionFrame {
     pub layout_version: u32,
@@ -293,9 +301,14 @@ pub struct PredictionFrame {
     /// [`Heartbeat::instance`] of the daemon that wrote the frame, so a reader can tell a frame
     /// of a dead daemon from a fresh one.
     pub instance: u64,
-    /// Daemon clock when the frame was published, nanoseconds; comparable only with
-    /// [`Heartbeat::stamp_ns`] of the same instance (that is how a client computes frame age).
+    /// When the frame was published, nanoseconds of the machine's `CLOCK_MONOTONIC`
+    /// ([`clock::monotonic_ns`]): a client's own reading minus this is the frame's age.
     pub published_ns: u64,
+    /// Upper bound on how long the answered snapshot waited in the daemon's input queue before
+    /// the daemon took it (the time since the daemon last found the queue empty), nanoseconds.
+    /// Small in normal operation (at most the poll period); large after the daemon stalled, so a
+    /// client adds it to the frame's age and a frame answering old input is never fresh.
+    pub input_wait_ns: u64,
     pub agents: [AgentPrediction; MAX_AGENTS],
 }
 
@@ -311,7 +324,7 @@ impl PredictionFrame {
 
 /// Daemon liveness and counters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.Heartbeat.v2")]
+#[type_name("hatn.Heartbeat.v3")]
 #[repr(C)]
 pub struct Heartbeat {
     pub layout_version: u32,
@@ -319,7 +332,8 @@ pub struct Heartbeat {
     /// Random per daemon start, so a client can tell a restart from a pause.
     pub instance: u64,
     pub seq: u64,
-    /// Daemon's monotonic clock when sent, nanoseconds.
+    /// When it was sent, nanoseconds of the machine's `CLOCK_MONOTONIC`
+    /// ([`clock::monotonic_ns`]).
     pub stamp_ns: u64,
     pub ticks: u64,
     /// Snapshots skipped as a whole (bad layout, time going backwards, corrupt).
@@ -327,6 +341,12 @@ pub struct Heartbeat {
     /// Agents dropped inside accepted snapshots.
     pub rejected_agents: u64,
     pub last_source_seq: u64,
+    /// Snapshots taken from a backlog (the daemon fell behind) and only added to the
+    /// histories: the daemon answers the newest snapshot of a backlog, not each one.
+    pub skipped_snapshots: u64,
+    /// Snapshots with the same stamp as the last accepted one (a stalled perception
+    /// republishing), skipped without effect.
+    pub duplicate_snapshots: u64,
     pub tracked_agents: u32,
     pub _reserved: u32,
 }
@@ -340,8 +360,8 @@ const _: () = {
     assert!(size_of::<AgentPrediction>() == 32 + 4 * MAX_DIA + MAX_MODES * size_of::<Mode>());
     assert!(align_of::<AgentPrediction>() == 8);
     assert!(size_of::<PerceptionSnapshot>() == 24 + MAX_AGENTS * size_of::<AgentState>());
-    assert!(size_of::<PredictionFrame>() == 64 + MAX_AGENTS * size_of::<AgentPrediction>());
-    assert!(size_of::<Heartbeat>() == 72);
+    assert!(size_of::<PredictionFrame>() == 72 + MAX_AGENTS * size_of::<AgentPrediction>());
+    assert!(size_of::<Heartbeat>() == 88);
     assert!(MAX_AGENTS >= 128);
 };
 

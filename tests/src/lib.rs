@@ -209,3 +209,110 @@ pub fn round_trip(client: &mut Client, snap: &PerceptionSnapshot) -> Option<bool
     }
     None
 }
+
+/// Two busy processes beside the test, as a loaded vehicle computer has; killed on drop.
+/// The hangs these tests guard against show under load.
+pub struct Busy {
+    children: Vec<Child>,
+}
+
+impl Busy {
+    pub fn start(n: usize) -> Busy {
+        let children = (0..n)
+            .map(|_| {
+                Command::new("sh")
+                    .args(["-c", "while :; do :; done"])
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .spawn()
+                    .expect("starting a busy process")
+            })
+            .collect();
+        Busy { children }
+    }
+}
+
+impl Drop for Busy {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A perception writer on iceoryx2 alone that publishes without notifying the daemon's event
+/// service, as writers in other languages (or careless ones) do.
+pub struct SilentWriter {
+    publisher: iceoryx2::port::publisher::Publisher<
+        iceoryx2::prelude::ipc::Service,
+        PerceptionSnapshot,
+        (),
+    >,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl SilentWriter {
+    /// Opens `prefix/perception` (the daemon must have created it).
+    pub fn open(prefix: &str) -> SilentWriter {
+        use iceoryx2::prelude::*;
+        quiet_iceoryx();
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("creating a node");
+        let name = hatn_types::ServiceNames::new(prefix).full(hatn_types::service::PERCEPTION);
+        let service = node
+            .service_builder(&ServiceName::new(&name).expect("service name"))
+            .publish_subscribe::<PerceptionSnapshot>()
+            .open()
+            .expect("opening the perception service");
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .expect("creating a publisher");
+        SilentWriter {
+            publisher,
+            _node: node,
+        }
+    }
+
+    pub fn publish(&self, snap: &PerceptionSnapshot) {
+        let mut sample = self.publisher.loan_uninit().expect("loaning a snapshot");
+        // SAFETY: a PerceptionSnapshot is plain old data, copied whole into the loaned chunk
+        // (in place, never through the stack), after which it is initialised.
+        let sample = unsafe {
+            std::ptr::copy_nonoverlapping(snap, sample.payload_mut().as_mut_ptr(), 1);
+            sample.assume_init()
+        };
+        // No notification: the daemon must find it by polling.
+        sample.send().expect("publishing a snapshot");
+    }
+}
+
+/// A copy of `frame` on the heap.
+pub fn frame_copy(frame: &hatn_types::PredictionFrame) -> Box<hatn_types::PredictionFrame> {
+    // SAFETY: PredictionFrame is plain old data (all-zero is valid); copied to the heap.
+    let mut b: Box<hatn_types::PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
+    unsafe { std::ptr::copy_nonoverlapping(frame, &mut *b, 1) };
+    b
+}
+
+/// Waits for the frame answering snapshot `seq`; a copy of it and whether it was fresh.
+pub fn answer_to(
+    client: &mut Client,
+    seq: u64,
+    timeout: Duration,
+) -> Option<(Box<hatn_types::PredictionFrame>, bool)> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if let Some(f) = client
+            .wait_next(Duration::from_millis(100))
+            .expect("waiting for a frame")
+            && f.source_seq == seq
+        {
+            return Some((frame_copy(f.frame()), f.is_fresh()));
+        }
+    }
+    None
+}

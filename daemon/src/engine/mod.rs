@@ -7,6 +7,7 @@
 //! with one (online route inference, one constant-speed mode per plausible path, status
 //! `ROUTE_INFERRED`); SGN/EDN/MEKF plug in behind the same trait, using [`Scene::map`].
 
+mod clock;
 mod path_cv;
 mod predictor;
 mod tracks;
@@ -23,10 +24,13 @@ use hatn_types::{
 };
 
 use crate::map::Map;
+use clock::{ClockVerdict, PerceptionClock};
 pub use path_cv::PathCv;
 pub use predictor::{ConstantVelocity, CvVelocity, Predictor, Scene, SceneAgent};
 pub use tracks::{HISTORY_CAP, History, HistoryPoint, Track, TrackTable};
-pub use validate::{Limits, SnapshotRejection, check_agent, check_header, mark_duplicates};
+pub use validate::{
+    Limits, SnapshotRejection, check_agent, check_header, is_plausible_motion, mark_duplicates,
+};
 use worker::Worker;
 
 /// Engine settings (the `[engine]` table of `hatnd.toml`).
@@ -40,8 +44,12 @@ pub struct EngineConfig {
     pub threads: usize,
     /// Below this many agents a tick stays on one thread (waking the second costs more).
     pub parallel_min_agents: usize,
-    /// After this many consecutive snapshots older than the last accepted one, the perception
-    /// clock is taken to have been reset: histories are cleared and the snapshot is accepted.
+    /// A snapshot stamped more than this after the last accepted one is not believed at once
+    /// (see [`clock`]), seconds.
+    pub max_forward_jump_s: f64,
+    /// After this many snapshots in a row that continue another clock than the current one
+    /// (stamps going backwards, or jumping past `max_forward_jump_s`), the perception clock is
+    /// taken to have been reset: histories are cleared and the new clock is followed.
     pub clock_reset_after: u32,
     pub limits: Limits,
 }
@@ -53,7 +61,8 @@ impl Default for EngineConfig {
             forget_after_s: 2.0,
             threads: 2,
             parallel_min_agents: 32,
-            clock_reset_after: 10,
+            max_forward_jump_s: 5.0,
+            clock_reset_after: 3,
             limits: Limits::default(),
         }
     }
@@ -66,6 +75,12 @@ pub struct EngineStats {
     pub rejected_snapshots: u64,
     pub rejected_agents: u64,
     pub clock_resets: u64,
+    /// Snapshots repeating the last accepted stamp, skipped.
+    pub duplicate_snapshots: u64,
+    /// Snapshots taken into the histories without a tick ([`Engine::observe`]).
+    pub observed_only: u64,
+    /// Tracks restarted because their motion was impossible.
+    pub track_restarts: u64,
 }
 
 /// What one accepted tick did, with per-stage timings.
@@ -104,8 +119,7 @@ pub struct Engine<P: Predictor = ConstantVelocity> {
     /// This tick's valid agents (capacity `MAX_AGENTS`, never grows).
     scene_agents: Vec<SceneAgent>,
     flags: [u32; MAX_AGENTS],
-    last_stamp_ns: Option<u64>,
-    backwards_streak: u32,
+    clock: PerceptionClock,
     stats: EngineStats,
     worker: Option<Worker>,
 }
@@ -130,8 +144,10 @@ impl<P: Predictor> Engine<P> {
             states: (0..max_tracks).map(|_| P::TrackState::default()).collect(),
             scene_agents: Vec::with_capacity(MAX_AGENTS),
             flags: [0; MAX_AGENTS],
-            last_stamp_ns: None,
-            backwards_streak: 0,
+            clock: PerceptionClock::new(
+                (config.max_forward_jump_s.max(0.0) * 1e9) as u64,
+                config.clock_reset_after,
+            ),
             stats: EngineStats::default(),
             worker,
         })
@@ -157,109 +173,42 @@ impl<P: Predictor> Engine<P> {
         &self.tracks
     }
 
-    /// Checks the snapshot's header without changing anything (so a caller can skip loaning
-    /// an output frame for a snapshot that will be rejected).
-    pub fn check(&self, snap: &PerceptionSnapshot) -> Result<(), SnapshotRejection> {
-        match check_header(snap, self.last_stamp_ns) {
-            Err(SnapshotRejection::TimeBackwards { .. })
-                if self.backwards_streak + 1 >= self.config.clock_reset_after =>
-            {
-                Ok(())
-            }
-            r => r,
-        }
-    }
-
-    /// Runs one tick: reads `snap`, writes `out` (every field but `instance`, `published_ns`
-    /// and `compute_ns`, which belong to the service). A rejected snapshot leaves `out`
-    /// untouched and is counted.
+    /// Runs one tick: reads `snap`, writes `out` (every field but `instance`, `published_ns`,
+    /// `compute_ns` and `input_wait_ns`, which belong to the service). A rejected snapshot
+    /// leaves `out` untouched and is counted.
     pub fn tick(
         &mut self,
         snap: &PerceptionSnapshot,
         out: &mut PredictionFrame,
     ) -> Result<TickReport, SnapshotRejection> {
         let t0 = Instant::now();
-        if let Err(e) = check_header(snap, self.last_stamp_ns) {
-            let reset = matches!(e, SnapshotRejection::TimeBackwards { .. })
-                && self.backwards_streak + 1 >= self.config.clock_reset_after;
-            if !reset {
-                if matches!(e, SnapshotRejection::TimeBackwards { .. }) {
-                    self.backwards_streak += 1;
-                }
-                self.stats.rejected_snapshots += 1;
-                return Err(e);
-            }
-            // The perception clock restarted: the old histories are on another time base.
-            self.tracks.clear();
-            self.stats.clock_resets += 1;
-        }
-        self.backwards_streak = 0;
-        self.last_stamp_ns = Some(snap.stamp_ns);
+        self.admit(snap)?;
         let now = snap.stamp_ns;
-
         let agents = snap.agents();
         let n = agents.len();
         let truncated = validate::is_truncated(snap);
-        let flags = &mut self.flags[..n];
-        flags.fill(0);
-        for (f, a) in flags.iter_mut().zip(agents) {
-            *f = check_agent(a, &self.config.limits);
-        }
-        mark_duplicates(agents, flags);
+        self.validate_agents(agents);
 
         out.layout_version = LAYOUT_VERSION;
         out.len = n as u32;
         out.seq = self.stats.ticks + 1;
         out.source_seq = snap.seq;
-        out.stamp_ns = snap.stamp_ns;
+        out.stamp_ns = now;
         out.compute_ns = 0;
+        out.input_wait_ns = 0;
         out.flags = if truncated { frame_flags::TRUNCATED } else { 0 };
         let t1 = Instant::now();
 
-        // Histories.
-        let forget_ns = (self.config.forget_after_s.max(0.0) * 1e9) as u64;
-        self.scene_agents.clear();
-        let mut rejected = 0u32;
+        let (rejected, forgotten) = self.update_histories(agents, now);
         for (i, a) in agents.iter().enumerate() {
-            let o = &mut out.agents[i];
-            *o = AgentPrediction {
+            out.agents[i] = AgentPrediction {
                 track_id: a.track_id,
                 status: self.flags[i],
                 source_stamp_ns: now,
                 goal_distance_m: f32::NAN,
                 ..AgentPrediction::default()
             };
-            if self.flags[i] & status::REJECTED_ANY != 0 {
-                rejected += 1;
-                continue;
-            }
-            let (slot, is_new) = self.tracks.slot_for(a.track_id, now);
-            let t = self.tracks.slot_mut(slot);
-            // A track back after a long gap starts a fresh history.
-            if !is_new && now.saturating_sub(t.last_seen_ns) > forget_ns {
-                t.history.clear();
-            }
-            t.kind = a.kind;
-            t.length = a.length as f64;
-            t.width = a.width as f64;
-            t.last_seen_ns = now;
-            t.history.push(HistoryPoint {
-                stamp_ns: now,
-                pos: DVec2::new(a.x as f64, a.y as f64),
-                vel: DVec2::new(a.vx as f64, a.vy as f64),
-                yaw: a.yaw as f64,
-            });
-            if is_new {
-                self.states[slot] = P::TrackState::default();
-            }
-            self.scene_agents.push(SceneAgent {
-                slot: slot as u32,
-                index: i as u32,
-            });
         }
-        let forgotten = self
-            .tracks
-            .forget_unseen_before(now.saturating_sub(forget_ns)) as u32;
         let extra = (snap.len as usize).saturating_sub(n) as u32;
         out.rejected_agents = rejected + extra;
         let t2 = Instant::now();
@@ -307,6 +256,113 @@ impl<P: Predictor> Engine<P> {
             history_ns: (t2 - t1).as_nanos() as u64,
             predict_ns: (t3 - t2).as_nanos() as u64,
         })
+    }
+
+    /// Takes `snap` into the histories without predicting (a snapshot of a backlog the
+    /// service does not answer, so the histories still see every step). Validated, judged and
+    /// counted like [`Engine::tick`], except that it is not a tick.
+    pub fn observe(&mut self, snap: &PerceptionSnapshot) -> Result<(), SnapshotRejection> {
+        self.admit(snap)?;
+        self.validate_agents(snap.agents());
+        let (rejected, _) = self.update_histories(snap.agents(), snap.stamp_ns);
+        let extra = (snap.len as usize).saturating_sub(snap.agents().len()) as u64;
+        self.stats.rejected_agents += rejected as u64 + extra;
+        self.stats.observed_only += 1;
+        Ok(())
+    }
+
+    /// Header and clock checks: whether the snapshot is taken at all.
+    fn admit(&mut self, snap: &PerceptionSnapshot) -> Result<(), SnapshotRejection> {
+        if let Err(e) = check_header(snap) {
+            self.stats.rejected_snapshots += 1;
+            return Err(e);
+        }
+        match self.clock.judge(snap.stamp_ns) {
+            ClockVerdict::Next => Ok(()),
+            ClockVerdict::NewClock => {
+                // The perception clock restarted: the old histories are on another time base.
+                self.tracks.clear();
+                self.stats.clock_resets += 1;
+                Ok(())
+            }
+            ClockVerdict::Duplicate => {
+                self.stats.duplicate_snapshots += 1;
+                Err(SnapshotRejection::Duplicate {
+                    stamp_ns: snap.stamp_ns,
+                })
+            }
+            ClockVerdict::Reject(e) => {
+                self.stats.rejected_snapshots += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// Per-agent checks into `self.flags`.
+    fn validate_agents(&mut self, agents: &[hatn_types::AgentState]) {
+        let flags = &mut self.flags[..agents.len()];
+        for (f, a) in flags.iter_mut().zip(agents) {
+            *f = check_agent(a, &self.config.limits);
+        }
+        mark_duplicates(agents, flags);
+    }
+
+    /// Appends every valid agent to its track's history (restarting tracks whose motion is
+    /// impossible, and forgetting those unseen too long), and lists them in `scene_agents`.
+    /// Adds [`status::TRACK_RESTARTED`] to `self.flags` where a track restarted. Returns the
+    /// agents rejected and the tracks forgotten.
+    fn update_histories(&mut self, agents: &[hatn_types::AgentState], now: u64) -> (u32, u32) {
+        let forget_ns = (self.config.forget_after_s.max(0.0) * 1e9) as u64;
+        let limits = self.config.limits;
+        self.scene_agents.clear();
+        let mut rejected = 0u32;
+        for (i, a) in agents.iter().enumerate() {
+            if self.flags[i] & status::REJECTED_ANY != 0 {
+                rejected += 1;
+                continue;
+            }
+            let pos = DVec2::new(a.x as f64, a.y as f64);
+            let (slot, is_new) = self.tracks.slot_for(a.track_id, now);
+            let t = self.tracks.slot_mut(slot);
+            let mut restart = false;
+            if !is_new {
+                let gap_ns = now.saturating_sub(t.last_seen_ns);
+                if gap_ns > forget_ns {
+                    // Back after a long gap: a fresh history, not an impossible motion.
+                    t.history.clear();
+                } else if let Some((last, vel)) = ConstantVelocity::default().motion(t) {
+                    let dt_s = gap_ns as f64 * 1e-9;
+                    restart = t.kind != a.kind
+                        || !validate::is_plausible_motion(last, vel, pos, dt_s, &limits);
+                }
+            }
+            if restart {
+                t.history.clear();
+                self.flags[i] |= status::TRACK_RESTARTED;
+                self.stats.track_restarts += 1;
+            }
+            t.kind = a.kind;
+            t.length = a.length as f64;
+            t.width = a.width as f64;
+            t.last_seen_ns = now;
+            t.history.push(HistoryPoint {
+                stamp_ns: now,
+                pos,
+                vel: DVec2::new(a.vx as f64, a.vy as f64),
+                yaw: a.yaw as f64,
+            });
+            if is_new || restart {
+                self.states[slot] = P::TrackState::default();
+            }
+            self.scene_agents.push(SceneAgent {
+                slot: slot as u32,
+                index: i as u32,
+            });
+        }
+        let forgotten = self
+            .tracks
+            .forget_unseen_before(now.saturating_sub(forget_ns)) as u32;
+        (rejected, forgotten)
     }
 }
 

@@ -121,20 +121,23 @@ fn bad_snapshots_are_skipped_and_counted() {
     let mut out = frame();
     e.tick(&snapshot(1, 5 * TICK_NS, &[car(1, 0.0, 1.0)]), &mut out)
         .unwrap();
-    // Time going backwards, or standing still.
-    for stamp in [4 * TICK_NS, 5 * TICK_NS] {
-        let err = e
-            .tick(&snapshot(2, stamp, &[car(1, 0.0, 1.0)]), &mut out)
-            .unwrap_err();
-        assert!(matches!(err, SnapshotRejection::TimeBackwards { .. }));
-    }
+    // Time going backwards is rejected; standing still is a duplicate, skipped.
+    let err = e
+        .tick(&snapshot(2, 4 * TICK_NS, &[car(1, 0.0, 1.0)]), &mut out)
+        .unwrap_err();
+    assert!(matches!(err, SnapshotRejection::TimeBackwards { .. }));
+    let err = e
+        .tick(&snapshot(2, 5 * TICK_NS, &[car(1, 0.0, 1.0)]), &mut out)
+        .unwrap_err();
+    assert!(matches!(err, SnapshotRejection::Duplicate { .. }));
     let mut s = snapshot(3, 6 * TICK_NS, &[car(1, 0.0, 1.0)]);
     s.layout_version = 999;
     assert!(matches!(
         e.tick(&s, &mut out),
         Err(SnapshotRejection::BadLayout { found: 999 })
     ));
-    assert_eq!(e.stats().rejected_snapshots, 3);
+    assert_eq!(e.stats().rejected_snapshots, 2);
+    assert_eq!(e.stats().duplicate_snapshots, 1);
     assert_eq!(e.stats().ticks, 1);
     // The daemon goes on.
     e.tick(&snapshot(4, 6 * TICK_NS, &[car(1, 0.1, 1.0)]), &mut out)
@@ -163,6 +166,132 @@ fn a_reset_perception_clock_is_followed_after_a_streak() {
     assert!(e.tick(&snapshot(3, 2 * TICK_NS, &[]), &mut out).is_err());
     assert!(e.tick(&snapshot(4, 3 * TICK_NS, &[]), &mut out).is_ok());
     assert_eq!(e.stats().clock_resets, 1);
+}
+
+fn history_len(e: &Engine, id: u32) -> usize {
+    e.tracks()
+        .slot_of(id)
+        .map_or(0, |s| e.tracks().slot(s).history.len())
+}
+
+/// Cars 1..=n driving at 10 m/s along x, at step `k`.
+fn fleet(k: u64, n: u32) -> Vec<AgentState> {
+    (1..=n)
+        .map(|id| AgentState {
+            y: 4.0 * id as f32,
+            ..car(id, k as f32, 10.0)
+        })
+        .collect()
+}
+
+#[test]
+fn a_stalled_perception_repeating_its_stamp_wipes_nothing() {
+    let mut e = engine(1);
+    let mut out = frame();
+    for k in 1..=12 {
+        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 5)), &mut out)
+            .unwrap();
+    }
+    // Stalled: the same snapshot again and again.
+    for _ in 0..50 {
+        let err = e
+            .tick(&snapshot(12, 12 * TICK_NS, &fleet(12, 5)), &mut out)
+            .unwrap_err();
+        assert!(matches!(err, SnapshotRejection::Duplicate { .. }));
+    }
+    assert_eq!(e.stats().clock_resets, 0);
+    assert_eq!(e.tracks().active(), 5);
+    e.tick(&snapshot(13, 13 * TICK_NS, &fleet(13, 5)), &mut out)
+        .unwrap();
+    assert_eq!(history_len(&e, 3), 13, "the histories went on");
+}
+
+#[test]
+fn one_snapshot_stamped_far_ahead_costs_nothing_but_itself() {
+    let mut e = engine(1);
+    let mut out = frame();
+    for k in 1..=10 {
+        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 4)), &mut out)
+            .unwrap();
+    }
+    let err = e
+        .tick(&snapshot(11, 3_600_000 * TICK_NS, &fleet(11, 4)), &mut out)
+        .unwrap_err();
+    assert!(matches!(err, SnapshotRejection::TimeJump { .. }));
+    // The next second of real data is taken, on the same histories.
+    for k in 11..=20 {
+        e.tick(&snapshot(k + 1, k * TICK_NS, &fleet(k, 4)), &mut out)
+            .unwrap();
+    }
+    assert_eq!(e.tracks().active(), 4);
+    assert_eq!(history_len(&e, 2), 20);
+    assert_eq!(e.stats().clock_resets, 0);
+}
+
+#[test]
+fn a_teleport_or_a_reused_id_starts_a_new_track() {
+    let mut e = engine(1);
+    let mut out = frame();
+    for k in 1..=5 {
+        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 3)), &mut out)
+            .unwrap();
+    }
+    let mut agents = fleet(6, 3);
+    // Car 1 jumps 40 m; car 2's id now names a pedestrian elsewhere.
+    agents[0].x += 40.0;
+    agents[1] = AgentState {
+        kind: 2,
+        x: 200.0,
+        vx: 1.0,
+        ..agents[1]
+    };
+    e.tick(&snapshot(6, 6 * TICK_NS, &agents), &mut out)
+        .unwrap();
+    for id in [1, 2] {
+        assert_ne!(out.get(id).unwrap().status & status::TRACK_RESTARTED, 0);
+        assert_eq!(history_len(&e, id), 1, "track {id}");
+    }
+    assert_eq!(out.get(3).unwrap().status & status::TRACK_RESTARTED, 0);
+    assert_eq!(history_len(&e, 3), 6);
+    assert!(out.get(1).unwrap().is_predicted());
+    assert_eq!(e.stats().track_restarts, 2);
+}
+
+#[test]
+fn smooth_traffic_never_restarts_a_track() {
+    let mut e = engine(1);
+    let mut out = frame();
+    // Braking at 8 m/s² with 0.3 m of position noise.
+    let mut x = 0.0f32;
+    let mut v = 20.0f32;
+    for k in 1..=40u64 {
+        let noise = if k % 2 == 0 { 0.3 } else { -0.3 };
+        e.tick(&snapshot(k, k * TICK_NS, &[car(1, x + noise, v)]), &mut out)
+            .unwrap();
+        x += v * 0.1;
+        v = (v - 0.8).max(0.0);
+    }
+    assert_eq!(e.stats().track_restarts, 0);
+    assert_eq!(history_len(&e, 1), HISTORY_CAP);
+}
+
+#[test]
+fn observed_snapshots_feed_the_histories_without_a_tick() {
+    let mut e = engine(1);
+    let mut out = frame();
+    e.tick(&snapshot(1, TICK_NS, &fleet(1, 2)), &mut out)
+        .unwrap();
+    for k in 2..=5 {
+        e.observe(&snapshot(k, k * TICK_NS, &fleet(k, 2))).unwrap();
+    }
+    e.tick(&snapshot(6, 6 * TICK_NS, &fleet(6, 2)), &mut out)
+        .unwrap();
+    assert_eq!(e.stats().ticks, 2);
+    assert_eq!(e.stats().observed_only, 4);
+    assert_eq!(out.seq, 2);
+    assert_eq!(history_len(&e, 1), 6);
+    // Observing judges time like a tick.
+    assert!(e.observe(&snapshot(7, 6 * TICK_NS, &fleet(6, 2))).is_err());
 }
 
 #[test]

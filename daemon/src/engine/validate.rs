@@ -11,6 +11,12 @@ pub struct Limits {
     pub max_speed_mps: f32,
     /// Largest length or width, metres.
     pub max_size_m: f32,
+    /// Largest acceleration believed between two snapshots of one track, m/s².
+    pub max_accel_mps2: f32,
+    /// Largest deviation of a track's new position from its own constant-velocity motion,
+    /// beyond what `max_accel_mps2` allows, before the track is taken to be another object
+    /// (perception noise and jitter live in this margin), metres.
+    pub max_jump_m: f32,
 }
 
 impl Default for Limits {
@@ -19,6 +25,8 @@ impl Default for Limits {
             max_abs_coord_m: 1.0e6,
             max_speed_mps: 90.0,
             max_size_m: 50.0,
+            max_accel_mps2: 12.0,
+            max_jump_m: 2.0,
         }
     }
 }
@@ -28,26 +36,19 @@ impl Default for Limits {
 pub enum SnapshotRejection {
     #[error("snapshot layout v{found}, expected v{LAYOUT_VERSION}")]
     BadLayout { found: u32 },
-    #[error("snapshot time {stamp_ns} ns is not after the previous {previous_ns} ns")]
+    #[error("snapshot time {stamp_ns} ns is before the previous {previous_ns} ns")]
     TimeBackwards { stamp_ns: u64, previous_ns: u64 },
+    #[error("snapshot time {stamp_ns} ns jumps too far ahead of the previous {previous_ns} ns")]
+    TimeJump { stamp_ns: u64, previous_ns: u64 },
+    #[error("snapshot time {stamp_ns} ns repeats the previous snapshot's")]
+    Duplicate { stamp_ns: u64 },
 }
 
-/// Snapshot-level checks. `previous_ns` is the stamp of the last accepted snapshot.
-pub fn check_header(
-    snap: &PerceptionSnapshot,
-    previous_ns: Option<u64>,
-) -> Result<(), SnapshotRejection> {
+/// Snapshot-level checks that need no state (time is judged by [`super::clock`]).
+pub fn check_header(snap: &PerceptionSnapshot) -> Result<(), SnapshotRejection> {
     if snap.layout_version != LAYOUT_VERSION {
         return Err(SnapshotRejection::BadLayout {
             found: snap.layout_version,
-        });
-    }
-    if let Some(previous_ns) = previous_ns
-        && snap.stamp_ns <= previous_ns
-    {
-        return Err(SnapshotRejection::TimeBackwards {
-            stamp_ns: snap.stamp_ns,
-            previous_ns,
         });
     }
     Ok(())
@@ -78,22 +79,45 @@ pub fn check_agent(a: &AgentState, limits: &Limits) -> u32 {
     }
 }
 
-/// Marks later copies of a repeated track id with [`status::REJECTED_DUPLICATE`] in `flags`
-/// (one entry per agent), without allocating.
+/// Marks all but one copy of a repeated track id with [`status::REJECTED_DUPLICATE`] in
+/// `flags` (one entry per agent, already holding [`check_agent`]'s verdict), without
+/// allocating. The copy kept is the first one with believable values, so a corrupt first copy
+/// does not shadow a good one.
 pub fn mark_duplicates(agents: &[AgentState], flags: &mut [u32]) {
     let n = agents.len().min(flags.len()).min(MAX_AGENTS);
-    let mut order = [(0u32, 0u16); MAX_AGENTS];
+    let mut order = [(0u32, false, 0u16); MAX_AGENTS];
     for (i, a) in agents.iter().take(n).enumerate() {
-        order[i] = (a.track_id, i as u16);
+        order[i] = (a.track_id, flags[i] != 0, i as u16);
     }
     let order = &mut order[..n];
-    // By id, then by position, so the first occurrence wins.
+    // By id, valid copies before invalid ones, then by position: each id's first entry wins.
     order.sort_unstable();
     for w in 1..n {
         if order[w].0 == order[w - 1].0 {
-            flags[order[w].1 as usize] |= status::REJECTED_DUPLICATE;
+            flags[order[w].2 as usize] |= status::REJECTED_DUPLICATE;
         }
     }
+}
+
+/// Whether a track's new position `pos`, `dt_s` after its last one `last`, is motion the
+/// object could have made: within `max_speed_mps` of travel, and within `max_jump_m` plus what
+/// `max_accel_mps2` allows of its own constant-velocity motion `vel` (from its past positions).
+/// Otherwise the id now names another object (a reused id, or a teleport of a bad association).
+pub fn is_plausible_motion(
+    last: glam::DVec2,
+    vel: glam::DVec2,
+    pos: glam::DVec2,
+    dt_s: f64,
+    limits: &Limits,
+) -> bool {
+    if dt_s.is_nan() || dt_s <= 0.0 {
+        return true;
+    }
+    let travelled = (pos - last).length();
+    let speed_ok = travelled <= limits.max_speed_mps as f64 * dt_s + limits.max_jump_m as f64;
+    let expected = last + vel * dt_s;
+    let allowed = limits.max_jump_m as f64 + 0.5 * limits.max_accel_mps2 as f64 * dt_s * dt_s;
+    speed_ok && (pos - expected).length() <= allowed
 }
 
 #[cfg(test)]
@@ -156,5 +180,74 @@ mod tests {
         assert_eq!(f[2], status::REJECTED_DUPLICATE);
         assert_eq!(f[3], status::REJECTED_DUPLICATE);
         assert_eq!(f[4], 0);
+    }
+
+    #[test]
+    fn the_valid_copy_of_a_duplicate_is_kept() {
+        let l = Limits::default();
+        let bad = AgentState {
+            x: f32::NAN,
+            ..agent(5)
+        };
+        let a = [bad, agent(3), agent(5), agent(5)];
+        let mut f: Vec<u32> = a.iter().map(|x| check_agent(x, &l)).collect();
+        mark_duplicates(&a, &mut f);
+        assert_eq!(f[0], status::REJECTED_INVALID | status::REJECTED_DUPLICATE);
+        assert_eq!(f[1], 0);
+        assert_eq!(f[2], 0, "the first valid copy is kept");
+        assert_eq!(f[3], status::REJECTED_DUPLICATE);
+    }
+
+    #[test]
+    fn motion_is_judged_from_positions() {
+        use glam::DVec2;
+        let l = Limits::default();
+        let last = DVec2::new(0.0, 0.0);
+        let vel = DVec2::new(10.0, 0.0);
+        // On its way, with noise and hard braking.
+        assert!(is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(1.0, 0.0),
+            0.1,
+            &l
+        ));
+        assert!(is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(0.5, 1.0),
+            0.1,
+            &l
+        ));
+        // A teleport, or another object under the same id.
+        assert!(!is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(30.0, 0.0),
+            0.1,
+            &l
+        ));
+        assert!(!is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(1.0, 6.0),
+            0.1,
+            &l
+        ));
+        // After a longer gap more is possible, but not everything.
+        assert!(is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(10.0, 3.0),
+            1.0,
+            &l
+        ));
+        assert!(!is_plausible_motion(
+            last,
+            vel,
+            DVec2::new(-40.0, 0.0),
+            1.0,
+            &l
+        ));
     }
 }

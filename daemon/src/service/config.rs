@@ -48,8 +48,13 @@ pub struct Settings {
     /// Forget a track unseen for this long, seconds [default: 2]
     #[arg(long)]
     pub forget_after_s: Option<f64>,
-    /// Snapshots in a row older than the last accepted one before the perception clock is
-    /// taken as reset (histories cleared) [default: 10]
+    /// A snapshot stamped more than this after the last accepted one is rejected unless the
+    /// next ones confirm the jump (a corrupt stamp costs one snapshot), seconds [default: 5]
+    #[arg(long)]
+    pub max_forward_jump_s: Option<f64>,
+    /// Snapshots in a row on another clock (stamps going backwards, or past
+    /// max_forward_jump_s) before the perception clock is taken as reset and followed
+    /// (histories cleared) [default: 3]
     #[arg(long)]
     pub clock_reset_after: Option<u32>,
     /// Reject agents faster than this, m/s [default: 90]
@@ -61,6 +66,13 @@ pub struct Settings {
     /// Reject agents longer or wider than this, metres [default: 50]
     #[arg(long)]
     pub max_size_m: Option<f32>,
+    /// Largest acceleration believed of a track between two snapshots, m/s² [default: 12]
+    #[arg(long)]
+    pub max_accel_mps2: Option<f32>,
+    /// A track whose new position is farther than this (plus what max_accel_mps2 allows)
+    /// from its own constant-velocity motion restarts as a new object, metres [default: 2]
+    #[arg(long)]
+    pub max_jump_m: Option<f32>,
     /// Log filter (tracing EnvFilter syntax, e.g. `info` or `hatn=debug`; debug shows per-stage
     /// timings); RUST_LOG is used when neither this nor the file sets it [default: info]
     #[arg(long)]
@@ -117,10 +129,13 @@ impl Settings {
             parallel_min_agents: self.parallel_min_agents.or(lower.parallel_min_agents),
             max_tracks: self.max_tracks.or(lower.max_tracks),
             forget_after_s: self.forget_after_s.or(lower.forget_after_s),
+            max_forward_jump_s: self.max_forward_jump_s.or(lower.max_forward_jump_s),
             clock_reset_after: self.clock_reset_after.or(lower.clock_reset_after),
             max_speed_mps: self.max_speed_mps.or(lower.max_speed_mps),
             max_abs_coord_m: self.max_abs_coord_m.or(lower.max_abs_coord_m),
             max_size_m: self.max_size_m.or(lower.max_size_m),
+            max_accel_mps2: self.max_accel_mps2.or(lower.max_accel_mps2),
+            max_jump_m: self.max_jump_m.or(lower.max_jump_m),
             log: self.log.or(lower.log),
         }
     }
@@ -159,11 +174,14 @@ impl ServiceConfig {
                 forget_after_s: s.forget_after_s.unwrap_or(d.forget_after_s),
                 threads: s.threads.unwrap_or(d.threads),
                 parallel_min_agents: s.parallel_min_agents.unwrap_or(d.parallel_min_agents),
+                max_forward_jump_s: s.max_forward_jump_s.unwrap_or(d.max_forward_jump_s),
                 clock_reset_after: s.clock_reset_after.unwrap_or(d.clock_reset_after),
                 limits: Limits {
                     max_abs_coord_m: s.max_abs_coord_m.unwrap_or(limits.max_abs_coord_m),
                     max_speed_mps: s.max_speed_mps.unwrap_or(limits.max_speed_mps),
                     max_size_m: s.max_size_m.unwrap_or(limits.max_size_m),
+                    max_accel_mps2: s.max_accel_mps2.unwrap_or(limits.max_accel_mps2),
+                    max_jump_m: s.max_jump_m.unwrap_or(limits.max_jump_m),
                 },
             },
         };
@@ -213,6 +231,11 @@ impl ServiceConfig {
             e.forget_after_s
         );
         anyhow::ensure!(
+            e.max_forward_jump_s.is_finite() && e.max_forward_jump_s > 0.0,
+            "max_forward_jump_s = {} must be a positive number",
+            e.max_forward_jump_s
+        );
+        anyhow::ensure!(
             e.clock_reset_after >= 1,
             "clock_reset_after must be at least 1"
         );
@@ -220,6 +243,8 @@ impl ServiceConfig {
             ("max_speed_mps", e.limits.max_speed_mps),
             ("max_abs_coord_m", e.limits.max_abs_coord_m),
             ("max_size_m", e.limits.max_size_m),
+            ("max_accel_mps2", e.limits.max_accel_mps2),
+            ("max_jump_m", e.limits.max_jump_m),
         ] {
             anyhow::ensure!(
                 v.is_finite() && v > 0.0,

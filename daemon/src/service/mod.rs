@@ -25,12 +25,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use hatn_types::{Heartbeat, LAYOUT_VERSION, PerceptionSnapshot, PredictionFrame, ServiceNames};
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 
 pub use config::{ServiceConfig, Settings};
 pub use ports::{Ipc, MAX_CLIENTS, MAX_PERCEPTION_WRITERS};
 
-use crate::engine::{ConstantVelocity, Engine, PathCv, Predictor};
+use crate::engine::{ConstantVelocity, Engine, PathCv, Predictor, SnapshotRejection};
 use crate::map::Map;
 
 /// Everything hatnd loads before it opens any IPC; a failure here is the one line it refuses
@@ -90,6 +91,8 @@ pub struct RunSummary {
     pub rejected_snapshots: u64,
     pub rejected_agents: u64,
     pub unpublished_ticks: u64,
+    /// Snapshots of a backlog taken into the histories without a frame of their own.
+    pub skipped_snapshots: u64,
 }
 
 /// Serves until stopped: with a map, the route-aware [`PathCv`] (one mode per path inferred
@@ -151,8 +154,8 @@ pub fn serve<P: Predictor>(
     let prefix = config.prefix.as_str();
     let ports = ports::open(&node, prefix)?;
     let instance = random_instance();
-    let epoch = Instant::now();
-    let clock_ns = || epoch.elapsed().as_nanos() as u64;
+    // The machine's monotonic clock, which every client reads too (hatn_types::clock).
+    let clock_ns = hatn_types::clock::monotonic_ns;
     // Used when no shared-memory frame can be loaned, so the histories still advance.
     // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
     let mut scratch: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
@@ -181,7 +184,7 @@ pub fn serve<P: Predictor>(
     };
     let mut ipc_errors = 0u64;
 
-    let mut send_heartbeat = |engine: &Engine<P>, last_source_seq: u64| {
+    let mut send_heartbeat = |engine: &Engine<P>, last_source_seq: u64, skipped: u64| {
         hb_seq += 1;
         let s = engine.stats();
         let beat = Heartbeat {
@@ -194,6 +197,8 @@ pub fn serve<P: Predictor>(
             rejected_snapshots: s.rejected_snapshots,
             rejected_agents: s.rejected_agents,
             last_source_seq,
+            skipped_snapshots: skipped,
+            duplicate_snapshots: s.duplicate_snapshots,
             tracked_agents: engine.tracks().active() as u32,
             _reserved: 0,
         };
@@ -201,13 +206,20 @@ pub fn serve<P: Predictor>(
             tracing::warn!(error = ?e, "sending a heartbeat failed");
         }
     };
-    send_heartbeat(&engine, 0);
+    send_heartbeat(&engine, 0, 0);
     let mut next_heartbeat = Instant::now() + heartbeat_every;
+    // When the loop last found the input queue empty: whatever it takes later has waited at
+    // most since then (the bound each frame carries as `input_wait_ns`).
+    let mut last_empty = Instant::now();
 
     loop {
-        if node.wait(Duration::ZERO).is_err() {
-            tracing::info!("termination requested");
-            break;
+        match node.wait(Duration::ZERO) {
+            Err(NodeWaitFailure::TerminationRequest) => {
+                tracing::info!("termination requested");
+                break;
+            }
+            // Another signal interrupted the (zero) sleep: nothing to stop for.
+            Err(NodeWaitFailure::Interrupt) | Ok(()) => {}
         }
         if opts
             .stop
@@ -219,14 +231,24 @@ pub fn serve<P: Predictor>(
         let wait = next_heartbeat
             .saturating_duration_since(Instant::now())
             .min(poll);
-        if let Err(e) = ports.perception_events.timed_wait(|_| {}, wait) {
+        // Bounded: a writer that never notifies is still served within `poll_ms`, and
+        // heartbeats keep their period while no perception arrives.
+        if let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait) {
             // Interrupted by a signal, or the event side broke: the poll still serves input.
             tracing::debug!(error = ?e, "waiting for perception wake-ups failed");
             std::thread::sleep(wait.min(Duration::from_millis(1)));
         }
+        // Everything queued: the newest snapshot is answered, older ones (a backlog after a
+        // stall) only feed the histories, so no frame answers stale input.
+        let mut newest = None;
         loop {
-            let sample = match ports.perception.receive() {
-                Ok(Some(s)) => s,
+            match ports.perception.receive() {
+                Ok(Some(sample)) => {
+                    if let Some(older) = newest.replace(sample) {
+                        summary.skipped_snapshots += 1;
+                        let _ = engine.observe(older.payload());
+                    }
+                }
                 Ok(None) => break,
                 Err(e) => {
                     ipc_errors += 1;
@@ -235,8 +257,12 @@ pub fn serve<P: Predictor>(
                     }
                     break;
                 }
-            };
-            let received = Instant::now();
+            }
+        }
+        let taken = Instant::now();
+        let input_wait = taken - last_empty;
+        last_empty = taken;
+        if let Some(sample) = newest {
             let snapshot: &PerceptionSnapshot = sample.payload();
             let published = tick_and_publish(
                 &mut engine,
@@ -244,7 +270,10 @@ pub fn serve<P: Predictor>(
                 snapshot,
                 &mut scratch,
                 instance,
-                received,
+                Received {
+                    at: taken,
+                    waited: input_wait,
+                },
                 &clock_ns,
             );
             match published {
@@ -263,12 +292,12 @@ pub fn serve<P: Predictor>(
                 }
             }
             drop(sample);
-            send_heartbeat(&engine, last_source_seq);
+            send_heartbeat(&engine, last_source_seq, summary.skipped_snapshots);
             next_heartbeat = Instant::now() + heartbeat_every;
         }
         let now = Instant::now();
         if now >= next_heartbeat {
-            send_heartbeat(&engine, last_source_seq);
+            send_heartbeat(&engine, last_source_seq, summary.skipped_snapshots);
             next_heartbeat = now + heartbeat_every;
         }
         if now >= next_cleanup {
@@ -288,9 +317,20 @@ pub fn serve<P: Predictor>(
         ticks = s.ticks,
         rejected_snapshots = s.rejected_snapshots,
         rejected_agents = s.rejected_agents,
+        skipped_snapshots = summary.skipped_snapshots,
+        duplicate_snapshots = s.duplicate_snapshots,
+        clock_resets = s.clock_resets,
+        track_restarts = s.track_restarts,
         "hatnd stopped"
     );
     Ok(summary)
+}
+
+/// When the service took a snapshot out of its queue, and how long it may have waited there.
+#[derive(Debug, Clone, Copy)]
+struct Received {
+    at: Instant,
+    waited: Duration,
 }
 
 /// Runs one tick into a loaned frame and publishes it. `Ok(Some(true))`: published;
@@ -302,7 +342,7 @@ fn tick_and_publish<P: Predictor>(
     snapshot: &PerceptionSnapshot,
     scratch: &mut PredictionFrame,
     instance: u64,
-    received: Instant,
+    received: Received,
     clock_ns: &dyn Fn() -> u64,
 ) -> anyhow::Result<Option<bool>> {
     let loaned = ports.predictions.loan_uninit();
@@ -326,6 +366,11 @@ fn tick_and_publish<P: Predictor>(
     };
     let report = match engine.tick(snapshot, out) {
         Ok(r) => r,
+        Err(SnapshotRejection::Duplicate { stamp_ns }) => {
+            // A stalled perception republishing: nothing new to answer.
+            tracing::debug!(seq = snapshot.seq, stamp_ns, "duplicate snapshot skipped");
+            return Ok(None);
+        }
         Err(rejection) => {
             let n = engine.stats().rejected_snapshots;
             if should_warn(n) {
@@ -340,7 +385,8 @@ fn tick_and_publish<P: Predictor>(
     };
     out.instance = instance;
     let t_send = Instant::now();
-    out.compute_ns = (t_send - received).as_nanos() as u64;
+    out.compute_ns = (t_send - received.at).as_nanos() as u64;
+    out.input_wait_ns = received.waited.as_nanos() as u64;
     out.published_ns = clock_ns();
     let seq = out.seq;
     let Some(sample) = sample else {

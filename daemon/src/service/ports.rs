@@ -2,11 +2,11 @@
 
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use hatn_types::{Heartbeat, PerceptionSnapshot, PredictionFrame, ServiceNames, service};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
@@ -71,6 +71,27 @@ fn with_cleanup<T, E: std::fmt::Debug>(
     bail!("cannot create {what}: {last:?}")
 }
 
+/// Runs `open_or_create` until it succeeds, for up to about a second: two processes opening
+/// the same service at the same moment see it half-created (`SystemInFlux`, in creation,
+/// already exists) for a short while. `fatal` errors are returned at once.
+fn racing<T, E: std::fmt::Debug>(
+    mut open_or_create: impl FnMut() -> Result<T, E>,
+    fatal: impl Fn(&E) -> bool,
+) -> Result<T, E> {
+    let mut attempt = 0;
+    loop {
+        match open_or_create() {
+            Ok(v) => return Ok(v),
+            Err(e) if fatal(&e) || attempt >= 50 => return Err(e),
+            Err(e) => {
+                tracing::debug!(attempt, error = ?e, "service in flux; retrying");
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
 fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     node: &Node<Ipc>,
     prefix: &str,
@@ -80,14 +101,25 @@ fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     ) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), Ipc>,
 ) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
     let n = name(prefix, leaf)?;
-    let builder = configure(
-        node.service_builder(&n)
-            .publish_subscribe::<T>()
-            .max_nodes(MAX_NODES),
-    );
-    builder
-        .open_or_create()
-        .map_err(|e| explain(prefix, leaf, e))
+    racing(
+        || {
+            configure(
+                node.service_builder(&n)
+                    .publish_subscribe::<T>()
+                    .max_nodes(MAX_NODES),
+            )
+            .open_or_create()
+        },
+        |e| {
+            matches!(
+                e,
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes
+                )
+            )
+        },
+    )
+    .map_err(|e| explain(prefix, leaf, e))
 }
 
 fn event(
@@ -98,32 +130,34 @@ fn event(
     listeners: usize,
 ) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
     let n = name(prefix, leaf)?;
-    node.service_builder(&n)
-        .event()
-        .max_nodes(MAX_NODES)
-        .max_notifiers(notifiers)
-        .max_listeners(listeners)
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("cannot open or create event '{prefix}/{leaf}': {e:?}"))
+    racing(
+        || {
+            node.service_builder(&n)
+                .event()
+                .max_nodes(MAX_NODES)
+                .max_notifiers(notifiers)
+                .max_listeners(listeners)
+                .open_or_create()
+        },
+        |_| false,
+    )
+    .map_err(|e| anyhow::anyhow!("cannot open or create event '{prefix}/{leaf}': {e:?}"))
 }
 
 /// Creates (or, when clients kept them alive across a restart, opens) the services and the
-/// daemon's ports. Refuses when another live hatnd already serves the prefix.
+/// daemon's ports. The heartbeat service admits one publisher, and the daemon creates it before
+/// anything else: it is the lock that makes one hatnd serve a prefix. A second hatnd, even one
+/// started at the same moment, finds the slot taken by a live node and is refused.
 pub fn open(node: &Node<Ipc>, prefix: &str) -> anyhow::Result<Ports> {
     let heartbeat = pubsub::<Heartbeat>(node, prefix, service::HEARTBEAT, |b| {
-        b.max_publishers(2)
+        b.max_publishers(1)
             .max_subscribers(MAX_CLIENTS)
             .history_size(1)
             .subscriber_max_buffer_size(2)
             .subscriber_max_borrowed_samples(2)
             .enable_safe_overflow(true)
     })?;
-    let live = heartbeat.dynamic_config().number_of_publishers();
-    if live > 0 {
-        bail!(
-            "another hatnd is already serving prefix '{prefix}' (stop it or use another --prefix)"
-        );
-    }
+    let heartbeat_publisher = lock_heartbeat(node, prefix, &heartbeat)?;
     let perception = pubsub::<PerceptionSnapshot>(node, prefix, service::PERCEPTION, |b| {
         b.max_publishers(MAX_PERCEPTION_WRITERS)
             .max_subscribers(4)
@@ -159,10 +193,28 @@ pub fn open(node: &Node<Ipc>, prefix: &str) -> anyhow::Result<Ports> {
         frame_events: with_cleanup(node, "the frame notifier", || {
             frame_ev.notifier_builder().create()
         })?,
-        heartbeat: with_cleanup(node, "the heartbeat publisher", || {
-            heartbeat.publisher_builder().create()
-        })
-        .context("heartbeat")?,
+        heartbeat: heartbeat_publisher,
     };
     Ok(ports)
+}
+
+/// Takes the heartbeat service's one publisher slot. A slot held by a dead node (a killed
+/// hatnd) is freed by the dead-node cleanup and retried; one held by a live node is another
+/// hatnd serving this prefix.
+fn lock_heartbeat(
+    node: &Node<Ipc>,
+    prefix: &str,
+    heartbeat: &PubSubFactory<Ipc, Heartbeat, ()>,
+) -> anyhow::Result<Publisher<Ipc, Heartbeat, ()>> {
+    for _ in 0..5 {
+        match heartbeat.publisher_builder().create() {
+            Ok(p) => return Ok(p),
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                node.try_cleanup_dead_nodes();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => bail!("cannot create the heartbeat publisher of '{prefix}': {e:?}"),
+        }
+    }
+    bail!("another hatnd is already serving prefix '{prefix}' (stop it or use another --prefix)")
 }

@@ -1,0 +1,50 @@
+//! Errors of the client, one line each.
+
+use std::fmt;
+use std::time::Duration;
+
+/// Why a [`Client`] call failed. Each variant displays as one line a user can act on.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error(
+        "no hatnd answered on prefix '{prefix}' within {waited:?} (is hatnd running with --prefix {prefix}?)"
+    )]
+    Timeout { prefix: String, waited: Duration },
+    #[error(
+        "hatnd on prefix '{prefix}' uses another wire layout than this client (layout v{ours}, service '{service}'): rebuild the client and the daemon from the same hatn-types"
+    )]
+    IncompatibleLayout {
+        prefix: String,
+        service: String,
+        ours: u32,
+    },
+    #[error("invalid service prefix '{0}' (use letters, digits, '-', '_' and '/')")]
+    InvalidPrefix(String),
+    #[error(
+        "service '{service}' of prefix '{prefix}' exists but is {state} (a process died while creating it?): stop every hatnd and client of this prefix and start hatnd again"
+    )]
+    BrokenService {
+        prefix: String,
+        service: String,
+        state: &'static str,
+    },
+    #[error("iceoryx2: {what} failed: {detail}")]
+    Ipc { what: String, detail: String },
+}
+
+impl ClientError {
+    /// Whether waiting cannot mend it: a daemon of another layout, or a bad prefix.
+    pub fn is_lasting(&self) -> bool {
+        matches!(
+            self,
+            ClientError::IncompatibleLayout { .. } | ClientError::InvalidPrefix(_)
+        )
+    }
+
+    pub(crate) fn ipc(what: impl Into<String>, detail: impl fmt::Debug) -> Self {
+        Self::Ipc {
+            what: what.into(),
+            detail: format!("{detail:?}"),
+        }
+    }
+}
