@@ -21,7 +21,7 @@ pub enum ClientError {
     #[error("invalid service prefix '{0}' (use letters, digits, '-', '_' and '/')")]
     InvalidPrefix(String),
     #[error(
-        "service '{service}' of prefix '{prefix}' exists but is {state} (a process died while creating it?): stop every hatnd and client of this prefix and start hatnd again"
+        "service '{service}' of prefix '{prefix}' exists but is {state} (a process died while creating it?): remove its files under iceoryx2's root (/tmp/iceoryx2 by default) and start hatnd again, or use another prefix"
     )]
     BrokenService {
         prefix: String,

@@ -105,14 +105,14 @@ fn open_pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
         ) => Ok(Opened::NotYet),
         Err(PublishSubscribeOpenError::HangsInCreation) => Ok(Opened::Broken {
             service: ServiceNames::new(prefix).full(leaf),
-            state: "left half-created",
+            state: "half-created",
         }),
         Err(
             PublishSubscribeOpenError::ServiceInCorruptedState
             | PublishSubscribeOpenError::InternalFailure,
         ) => Ok(Opened::Broken {
             service: ServiceNames::new(prefix).full(leaf),
-            state: "in a corrupted state",
+            state: "corrupted",
         }),
         Err(e) => Err(ClientError::ipc(format!("opening '{prefix}/{leaf}'"), e)),
     }

@@ -320,3 +320,52 @@ fn a_frame_of_a_stopped_daemon_turns_stale_by_its_heartbeat() {
     );
     assert!(d.alive());
 }
+
+/// The static config file iceoryx2 keeps for `service` (under its default root).
+fn service_file(service: &str) -> Option<std::path::PathBuf> {
+    let needle = format!("service_name = \"{service}\"");
+    std::fs::read_dir("/tmp/iceoryx2/services")
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| std::fs::read_to_string(p).is_ok_and(|t| t.contains(&needle)))
+}
+
+#[test]
+fn a_corrupted_service_is_reported_as_that() {
+    let prefix = unique_prefix("corrupt");
+    let mut d = Daemon::start(&prefix);
+    let _ = connect(&prefix);
+    d.kill9();
+    let Some(file) = service_file(&format!("{prefix}/heartbeat")) else {
+        eprintln!("skipped: iceoryx2 keeps its services elsewhere than /tmp/iceoryx2");
+        return;
+    };
+    // What a process dying half-way through creating the service leaves behind.
+    let mut perms = std::fs::metadata(&file).unwrap().permissions();
+    perms.set_readonly(false);
+    std::fs::set_permissions(&file, perms).unwrap();
+    std::fs::write(&file, "garbage").unwrap();
+
+    let cfg = hatn_client::ClientConfig {
+        timeout: Duration::from_secs(3),
+        ..client_config(&prefix)
+    };
+    let line = hatn_client::Client::connect(&cfg)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        line.contains("half-created") || line.contains("corrupted"),
+        "{line}"
+    );
+    assert!(!line.contains("no hatnd answered"), "{line}");
+    let out = Command::new(hatnd_path())
+        .args(["--prefix", &prefix, "--log", "warn"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("half-created or corrupted"), "{err}");
+    let _ = std::fs::remove_file(&file);
+}

@@ -1,6 +1,6 @@
 //! The daemon's iceoryx2 services and ports, and their quality-of-service sizes.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::bail;
 use hatn_types::{Heartbeat, PerceptionSnapshot, PredictionFrame, ServiceNames, service};
@@ -45,6 +45,14 @@ fn explain(prefix: &str, leaf: &str, e: PublishSubscribeOpenOrCreateError) -> an
              (this hatnd speaks layout v{}); stop it or use another --prefix",
             hatn_types::LAYOUT_VERSION
         ),
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::HangsInCreation
+            | PublishSubscribeOpenError::ServiceInCorruptedState,
+        ) => anyhow::anyhow!(
+            "service '{prefix}/{leaf}' is half-created or corrupted (a process died while \
+             creating it): remove its files under iceoryx2's root (/tmp/iceoryx2 by default) \
+             or use another --prefix"
+        ),
         e => anyhow::anyhow!("cannot open or create service '{prefix}/{leaf}': {e:?}"),
     }
 }
@@ -71,18 +79,20 @@ fn with_cleanup<T, E: std::fmt::Debug>(
     bail!("cannot create {what}: {last:?}")
 }
 
-/// Runs `open_or_create` until it succeeds, for up to about a second: two processes opening
+/// Runs `open_or_create` until it succeeds, for up to [`RACE_WINDOW`]: two processes opening
 /// the same service at the same moment see it half-created (`SystemInFlux`, in creation,
-/// already exists) for a short while. `fatal` errors are returned at once.
+/// already exists) for a short while. `fatal` errors are returned at once. (One attempt on a
+/// service left half-created by a dead process takes iceoryx2 about a second by itself.)
 fn racing<T, E: std::fmt::Debug>(
     mut open_or_create: impl FnMut() -> Result<T, E>,
     fatal: impl Fn(&E) -> bool,
 ) -> Result<T, E> {
+    let start = Instant::now();
     let mut attempt = 0;
     loop {
         match open_or_create() {
             Ok(v) => return Ok(v),
-            Err(e) if fatal(&e) || attempt >= 50 => return Err(e),
+            Err(e) if fatal(&e) || start.elapsed() >= RACE_WINDOW => return Err(e),
             Err(e) => {
                 tracing::debug!(attempt, error = ?e, "service in flux; retrying");
                 attempt += 1;
@@ -91,6 +101,9 @@ fn racing<T, E: std::fmt::Debug>(
         }
     }
 }
+
+/// How long a service may look half-created before it is taken to be broken.
+const RACE_WINDOW: Duration = Duration::from_secs(2);
 
 fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     node: &Node<Ipc>,
