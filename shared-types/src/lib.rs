@@ -12,6 +12,8 @@
 
 use iceoryx2::prelude::*;
 
+pub mod abi;
+
 /// Bumped whenever any type in this crate changes size, order or meaning.
 pub const LAYOUT_VERSION: u32 = 2;
 
