@@ -12,8 +12,6 @@
 
 use iceoryx2::prelude::*;
 
-pub mod abi;
-
 /// Bumped whenever any type in this crate changes size, order or meaning.
 pub const LAYOUT_VERSION: u32 = 2;
 
@@ -346,6 +344,9 @@ const _: () = {
     assert!(size_of::<Heartbeat>() == 72);
     assert!(MAX_AGENTS >= 128);
 };
+
+/// The wire contract for other languages: the generated C header and Python mirror.
+pub mod abi;
 
 #[cfg(test)]
 mod tests {

@@ -1,0 +1,118 @@
+#!/usr/bin/env python3
+"""The Python client's calls against a running hatnd (started by tests/tests/python.rs).
+
+    python3 client/python/tests/against_hatnd.py PREFIX
+
+Exits 0 when every check passes; each failed check raises with a message.
+"""
+
+import ctypes
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+
+import hatn_client as hc  # noqa: E402
+from hatn_client import client as hcc  # noqa: E402
+
+TICK_NS = 100_000_000
+
+
+def answer(client, seq):
+    """The frame answering snapshot ``seq`` (generous time-out, no timing asserted)."""
+    for _ in range(50):
+        f = client.wait_next(0.2)
+        if f is not None and f.source_seq == seq:
+            return f
+    raise AssertionError(f"no frame answered snapshot {seq}")
+
+
+def main(prefix: str) -> None:
+    # Connecting to nobody: one clear line, no traceback needed.
+    try:
+        hc.connect(prefix + "-nobody", timeout_s=0.1)
+        raise AssertionError("connect to a missing daemon succeeded")
+    except hc.Timeout as e:
+        assert "no hatnd answered" in str(e) and "\n" not in str(e), str(e)
+    try:
+        hc.connect("bad prefix", timeout_s=0.1)
+        raise AssertionError("a prefix with a space was accepted")
+    except hc.InvalidPrefix:
+        pass
+
+    client = hc.connect(prefix, timeout_s=20.0)
+    assert client.daemon_alive()
+    hb = client.last_heartbeat()
+    assert hb.layout_version == hc.LAYOUT_VERSION, hb.layout_version
+    assert client.wait_next(0.05) is None or True  # nothing published yet: None or history
+
+    # Loaned snapshot written in place, published with the wake-up notification.
+    seq = 0
+    for step in range(1, 6):
+        seq = step
+        loan = client.loan_snapshot(seq, seq * TICK_NS)
+        for tid in (1, 2):
+            assert loan.push(track_id=tid, kind=hc.KIND_CAR, x=10.0 * step * 0.1, y=3.0 * tid,
+                             vx=10.0, length=4.5, width=1.8)
+        assert loan.send() == 1
+        f = answer(client, seq)
+        assert f.is_fresh, f.freshness
+        assert f.len == 2 and {a.track_id for a in f.agents()} == {1, 2}
+        f = None
+
+    # get(): one track of the newest frame, borrowed in place.
+    a = client.get(2)
+    assert a is not None and a.is_fresh and hc.is_predicted(a.prediction)
+    assert client.get(999) is None
+    pts = a.points()
+    assert pts.shape == (hc.T_F, 2) and pts.dtype == np.float32
+    # A numpy view of the shared memory, not a copy.
+    assert pts.ctypes.data == ctypes.addressof(a.prediction.modes[0].points)
+    assert not pts.flags.owndata
+    # Constant velocity along x: 10 m/s from x = 5 m.
+    assert abs(float(pts[0, 0]) - 6.0) < 1e-3 and abs(float(pts[-1, 0]) - 35.0) < 1e-3, pts
+    del a, pts
+
+    # latest(): the whole frame, and its points as one numpy view.
+    f = client.latest()
+    allp = f.points()
+    assert allp.shape == (hc.MAX_AGENTS, hc.MAX_MODES, hc.T_F, 2)
+    assert allp.ctypes.data == ctypes.addressof(f.frame.agents[0].modes[0].points)
+    f = allp = None
+
+    # publish(): a ctypes snapshot copied into shared memory.
+    snap = hc.PerceptionSnapshot()
+    snap.layout_version = hc.LAYOUT_VERSION
+    seq += 1
+    snap.seq, snap.stamp_ns, snap.len = seq, seq * TICK_NS, 1
+    snap.agents[0] = hc.AgentState(track_id=7, kind=hc.KIND_CAR, x=1.0, y=-4.0, vx=0.0, vy=5.0,
+                                   yaw=1.5707964, length=4.0, width=2.0)
+    assert client.publish(snap) == 1
+    f = answer(client, seq)
+    assert [x.track_id for x in f.agents()] == [7]
+    assert abs(hc.points(f.get(7))[-1, 1] - (-4.0 + 15.0)) < 1e-3
+    f = None
+
+    # Nothing new: wait_next times out with None.
+    assert client.wait_next(0.05) is None
+
+    # A mirror of another layout is refused by iceoryx2 itself, with one clear error.
+    class OldFrame(ctypes.Structure):
+        _fields_ = hc.PredictionFrame._fields_
+
+        @staticmethod
+        def type_name():
+            return "hatn.PredictionFrame.v1"
+
+    try:
+        hcc._open_pubsub(client._node, prefix, hc.SERVICE_PREDICTIONS, OldFrame)
+        raise AssertionError("a v1 mirror opened the v2 service")
+    except hc.IncompatibleLayout as e:
+        assert "another wire layout" in str(e), str(e)
+    print("python client checks passed")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
