@@ -5,6 +5,15 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+/// A SKIP line on the real stderr: libtest captures `eprintln!` of passing tests, and a skip
+/// must be seen.
+macro_rules! skip {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -110,7 +119,7 @@ fn layout_program(cxx: bool) -> String {
 
 fn compiled_layout(compiler: &str, cxx: bool) -> Option<String> {
     if !tool_exists(compiler) {
-        eprintln!("SKIP: {compiler} not found; the header's layout is not compiled-checked");
+        skip!("SKIP: {compiler} not found; the header's layout is not compiled-checked");
         return None;
     }
     let dir = scratch_dir(if cxx { "cxx" } else { "c" });
@@ -172,7 +181,7 @@ for name in sys.argv[3].split(","):
 #[test]
 fn python_sees_the_rust_layout() {
     if !tool_exists("python3") {
-        eprintln!("SKIP: python3 not found; the Python mirror is not checked");
+        skip!("SKIP: python3 not found; the Python mirror is not checked");
         return;
     }
     let structs: Vec<&str> = abi::structs().iter().map(|s| s.name).collect();

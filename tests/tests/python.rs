@@ -7,6 +7,15 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+/// A SKIP line on the real stderr: libtest captures `eprintln!` of passing tests, and a skip
+/// must be seen.
+macro_rules! skip {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -34,15 +43,19 @@ fn python(test: &str) -> Option<&'static str> {
     match probe {
         Ok(o) if o.status.success() => Some("python3"),
         Ok(o) => {
-            eprintln!(
+            let why = String::from_utf8_lossy(&o.stderr);
+            let why = why
+                .lines()
+                .last()
+                .map_or(o.status.to_string(), str::to_owned);
+            skip!(
                 "SKIP {test}: python3 cannot import iceoryx2 and numpy \
-                 (pip install iceoryx2==0.10.0 numpy): {}",
-                String::from_utf8_lossy(&o.stderr).lines().last().unwrap_or("")
+                 (pip install iceoryx2==0.10.0 numpy): {why}"
             );
             None
         }
         Err(e) => {
-            eprintln!("SKIP {test}: python3 not found ({e})");
+            skip!("SKIP {test}: python3 not found ({e})");
             None
         }
     }
@@ -129,7 +142,10 @@ fn python_planner_prints_the_nearest_conflict() {
     // late the planner connects, the frames it reads hold a pair about to conflict.
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut seq = 0u64;
-    let running = |p: &mut Reaped| p.0.as_mut().is_some_and(|c| matches!(c.try_wait(), Ok(None)));
+    let running = |p: &mut Reaped| {
+        p.0.as_mut()
+            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+    };
     while Instant::now() < deadline && running(&mut planner) {
         seq += 1;
         let pair = ((seq - 1) / 10) as u32;
@@ -245,7 +261,10 @@ fn python_replay_scores_equal_hatn_replay() {
             let p = num(&py_report, &[summary, metric]);
             let r = num(&rs_report, &[summary, metric]);
             eprintln!("{summary} {metric}: python {p:.6} m, hatn replay {r:.6} m");
-            assert!((p - r).abs() <= 1e-4, "{summary} {metric}: python {p} vs hatn replay {r}");
+            assert!(
+                (p - r).abs() <= 1e-4,
+                "{summary} {metric}: python {p} vs hatn replay {r}"
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

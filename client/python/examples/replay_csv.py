@@ -71,7 +71,7 @@ def main() -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     report["map"] = args.map
-    report["scored_samples"] = "hatn eval (assigned vehicles)" if args.map else "every window"
+    report["scored_samples"] = "the hatn eval samples" if args.map else "every window"
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
