@@ -1,5 +1,6 @@
 //! The C header and the Python ctypes mirror are generated from `hatn_types::abi`: they must be
-//! up to date in the repository, and C, C++ and Python must see the layout rustc computed.
+//! up to date in the repository (the `*_is_up_to_date` tests), and C, C++ and Python must see
+//! in what is generated the layout rustc computed (the `*_sees_the_rust_layout` tests).
 //!
 //! `HATN_BLESS=1 cargo test -p hatn-types --test abi` rewrites the generated files.
 
@@ -122,14 +123,16 @@ fn compiled_layout(compiler: &str, cxx: bool) -> Option<String> {
         skip!("SKIP: {compiler} not found; the header's layout is not compiled-checked");
         return None;
     }
+    // The header as generated now (c_header_is_up_to_date holds the committed one to it).
     let dir = scratch_dir(if cxx { "cxx" } else { "c" });
+    std::fs::write(dir.join("hatn_types.h"), abi::c_header()).unwrap();
     let src = dir.join(if cxx { "layout.cpp" } else { "layout.c" });
     let exe = dir.join("layout");
     std::fs::write(&src, layout_program(cxx)).unwrap();
     let std = if cxx { "-std=c++17" } else { "-std=c11" };
     let out = Command::new(compiler)
         .args([std, "-Wall", "-Wextra", "-Werror", "-pedantic", "-I"])
-        .arg(header_path().parent().unwrap())
+        .arg(&dir)
         .arg(&src)
         .arg("-o")
         .arg(&exe)
@@ -190,9 +193,13 @@ fn python_sees_the_rust_layout() {
         .filter(|c| matches!(c.value, Value::Count(_) | Value::U32(_) | Value::Bit(_)))
         .map(|c| c.name)
         .collect();
+    // The mirror as generated now (python_mirror_is_up_to_date holds the committed one to it).
+    let dir = scratch_dir("py");
+    let wire = dir.join("_wire.py");
+    std::fs::write(&wire, abi::python_module()).unwrap();
     let out = Command::new("python3")
         .args(["-c", PY_LAYOUT])
-        .arg(wire_py_path())
+        .arg(&wire)
         .arg(structs.join(","))
         .arg(consts.join(","))
         .output()
@@ -202,6 +209,7 @@ fn python_sees_the_rust_layout() {
         "python3 cannot load _wire.py: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(
         String::from_utf8(out.stdout).unwrap(),
         abi::layout_table(),
