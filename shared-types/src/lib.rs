@@ -365,6 +365,9 @@ const _: () = {
     assert!(MAX_AGENTS >= 128);
 };
 
+/// The wire contract for other languages: the generated C header and Python mirror.
+pub mod abi;
+
 #[cfg(test)]
 mod tests {
     use super::*;
