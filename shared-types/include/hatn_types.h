@@ -1,4 +1,4 @@
-/* hatn_types.h: the hatn wire contract (hatn-types, layout v2) for C and C++.
+/* hatn_types.h: the hatn wire contract (hatn-types, layout v3) for C and C++.
  *
  * GENERATED from shared-types/src/abi.rs; do not edit. Regenerate with
  *   HATN_BLESS=1 cargo test -p hatn-types --test abi
@@ -29,7 +29,7 @@
 #endif
 
 /* Bumped whenever any wire type changes size, order or meaning. */
-#define HATN_LAYOUT_VERSION 2u
+#define HATN_LAYOUT_VERSION 3u
 
 /* History length the models consume, in steps of DT_S. */
 #define HATN_T_H 10
@@ -71,6 +71,7 @@
 #define HATN_STATUS_REJECTED_INVALID 0x00000100u
 #define HATN_STATUS_REJECTED_DUPLICATE 0x00000200u
 #define HATN_STATUS_ROUTE_INFERRED 0x00000400u
+#define HATN_STATUS_TRACK_RESTARTED 0x00000800u
 
 /* Any rejection bit: the entry carries no usable prediction. */
 #define HATN_STATUS_REJECTED_ANY 0x00000300u
@@ -121,7 +122,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_AgentState, width) == 32, "hatn_AgentState.widt
 /* One perception cycle, written by the perception side (service PERCEPTION). */
 typedef struct hatn_PerceptionSnapshot {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.PerceptionSnapshot.v2";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.PerceptionSnapshot.v3";
 #endif
     uint32_t layout_version;
     uint32_t len;
@@ -129,7 +130,7 @@ typedef struct hatn_PerceptionSnapshot {
     uint64_t stamp_ns;
     hatn_AgentState agents[HATN_MAX_AGENTS];
 } hatn_PerceptionSnapshot;
-#define HATN_PERCEPTION_SNAPSHOT_TYPE_NAME "hatn.PerceptionSnapshot.v2"
+#define HATN_PERCEPTION_SNAPSHOT_TYPE_NAME "hatn.PerceptionSnapshot.v3"
 HATN_STATIC_ASSERT(sizeof(hatn_PerceptionSnapshot) == 4632, "hatn_PerceptionSnapshot: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_PerceptionSnapshot) == 8, "hatn_PerceptionSnapshot: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PerceptionSnapshot, layout_version) == 0, "hatn_PerceptionSnapshot.layout_version: offset differs from hatn-types");
@@ -155,7 +156,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_Mode, sigma) == 248, "hatn_Mode.sigma: offset d
 /* The daemon's prediction for one agent. */
 typedef struct hatn_AgentPrediction {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.AgentPrediction.v2";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.AgentPrediction.v3";
 #endif
     uint32_t track_id;
     uint32_t status;
@@ -167,7 +168,7 @@ typedef struct hatn_AgentPrediction {
     uint64_t source_stamp_ns;
     hatn_Mode modes[HATN_MAX_MODES];
 } hatn_AgentPrediction;
-#define HATN_AGENT_PREDICTION_TYPE_NAME "hatn.AgentPrediction.v2"
+#define HATN_AGENT_PREDICTION_TYPE_NAME "hatn.AgentPrediction.v3"
 HATN_STATIC_ASSERT(sizeof(hatn_AgentPrediction) == 1168, "hatn_AgentPrediction: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_AgentPrediction) == 8, "hatn_AgentPrediction: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_AgentPrediction, track_id) == 0, "hatn_AgentPrediction.track_id: offset differs from hatn-types");
@@ -183,7 +184,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_AgentPrediction, modes) == 64, "hatn_AgentPredi
 /* All predictions made from one perception snapshot (service PREDICTIONS). */
 typedef struct hatn_PredictionFrame {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.PredictionFrame.v2";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.PredictionFrame.v3";
 #endif
     uint32_t layout_version;
     uint32_t len;
@@ -195,10 +196,11 @@ typedef struct hatn_PredictionFrame {
     uint32_t rejected_agents;
     uint64_t instance;
     uint64_t published_ns;
+    uint64_t input_wait_ns;
     hatn_AgentPrediction agents[HATN_MAX_AGENTS];
 } hatn_PredictionFrame;
-#define HATN_PREDICTION_FRAME_TYPE_NAME "hatn.PredictionFrame.v2"
-HATN_STATIC_ASSERT(sizeof(hatn_PredictionFrame) == 149568, "hatn_PredictionFrame: size differs from hatn-types");
+#define HATN_PREDICTION_FRAME_TYPE_NAME "hatn.PredictionFrame.v3"
+HATN_STATIC_ASSERT(sizeof(hatn_PredictionFrame) == 149576, "hatn_PredictionFrame: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_PredictionFrame) == 8, "hatn_PredictionFrame: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, layout_version) == 0, "hatn_PredictionFrame.layout_version: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, len) == 4, "hatn_PredictionFrame.len: offset differs from hatn-types");
@@ -210,12 +212,13 @@ HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, flags) == 40, "hatn_Prediction
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, rejected_agents) == 44, "hatn_PredictionFrame.rejected_agents: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, instance) == 48, "hatn_PredictionFrame.instance: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, published_ns) == 56, "hatn_PredictionFrame.published_ns: offset differs from hatn-types");
-HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, agents) == 64, "hatn_PredictionFrame.agents: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, input_wait_ns) == 64, "hatn_PredictionFrame.input_wait_ns: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, agents) == 72, "hatn_PredictionFrame.agents: offset differs from hatn-types");
 
 /* Daemon liveness and counters (service HEARTBEAT). */
 typedef struct hatn_Heartbeat {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.Heartbeat.v2";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.Heartbeat.v3";
 #endif
     uint32_t layout_version;
     uint32_t pid;
@@ -226,11 +229,13 @@ typedef struct hatn_Heartbeat {
     uint64_t rejected_snapshots;
     uint64_t rejected_agents;
     uint64_t last_source_seq;
+    uint64_t skipped_snapshots;
+    uint64_t duplicate_snapshots;
     uint32_t tracked_agents;
     uint32_t _reserved;
 } hatn_Heartbeat;
-#define HATN_HEARTBEAT_TYPE_NAME "hatn.Heartbeat.v2"
-HATN_STATIC_ASSERT(sizeof(hatn_Heartbeat) == 72, "hatn_Heartbeat: size differs from hatn-types");
+#define HATN_HEARTBEAT_TYPE_NAME "hatn.Heartbeat.v3"
+HATN_STATIC_ASSERT(sizeof(hatn_Heartbeat) == 88, "hatn_Heartbeat: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_Heartbeat) == 8, "hatn_Heartbeat: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, layout_version) == 0, "hatn_Heartbeat.layout_version: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, pid) == 4, "hatn_Heartbeat.pid: offset differs from hatn-types");
@@ -241,7 +246,9 @@ HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, ticks) == 32, "hatn_Heartbeat.ticks:
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, rejected_snapshots) == 40, "hatn_Heartbeat.rejected_snapshots: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, rejected_agents) == 48, "hatn_Heartbeat.rejected_agents: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, last_source_seq) == 56, "hatn_Heartbeat.last_source_seq: offset differs from hatn-types");
-HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, tracked_agents) == 64, "hatn_Heartbeat.tracked_agents: offset differs from hatn-types");
-HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, _reserved) == 68, "hatn_Heartbeat._reserved: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, skipped_snapshots) == 64, "hatn_Heartbeat.skipped_snapshots: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, duplicate_snapshots) == 72, "hatn_Heartbeat.duplicate_snapshots: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, tracked_agents) == 80, "hatn_Heartbeat.tracked_agents: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, _reserved) == 84, "hatn_Heartbeat._reserved: offset differs from hatn-types");
 
 #endif /* HATN_TYPES_H */

@@ -181,6 +181,7 @@ pub fn structs() -> Vec<Struct> {
                 rejected_agents: "uint32_t",
                 instance: "uint64_t",
                 published_ns: "uint64_t",
+                input_wait_ns: "uint64_t",
                 agents: "hatn_AgentPrediction"["MAX_AGENTS"],
             }
         ),
@@ -198,6 +199,8 @@ pub fn structs() -> Vec<Struct> {
                 rejected_snapshots: "uint64_t",
                 rejected_agents: "uint64_t",
                 last_source_seq: "uint64_t",
+                skipped_snapshots: "uint64_t",
+                duplicate_snapshots: "uint64_t",
                 tracked_agents: "uint32_t",
                 _reserved: "uint32_t",
             }
@@ -281,6 +284,7 @@ pub fn constants() -> Vec<Constant> {
         bit("STATUS_REJECTED_INVALID", status::REJECTED_INVALID, ""),
         bit("STATUS_REJECTED_DUPLICATE", status::REJECTED_DUPLICATE, ""),
         bit("STATUS_ROUTE_INFERRED", status::ROUTE_INFERRED, ""),
+        bit("STATUS_TRACK_RESTARTED", status::TRACK_RESTARTED, ""),
         bit(
             "STATUS_REJECTED_ANY",
             status::REJECTED_ANY,

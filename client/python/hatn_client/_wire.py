@@ -1,4 +1,4 @@
-# The hatn wire contract (hatn-types, layout v2) as ctypes structures.
+# The hatn wire contract (hatn-types, layout v3) as ctypes structures.
 #
 # GENERATED from shared-types/src/abi.rs; do not edit. Regenerate with
 #   HATN_BLESS=1 cargo test -p hatn-types --test abi
@@ -14,7 +14,7 @@ import ctypes
 
 
 # Bumped whenever any wire type changes size, order or meaning.
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 
 # History length the models consume, in steps of DT_S.
 T_H = 10
@@ -56,6 +56,7 @@ STATUS_ADAPTED = 0x00000020
 STATUS_REJECTED_INVALID = 0x00000100
 STATUS_REJECTED_DUPLICATE = 0x00000200
 STATUS_ROUTE_INFERRED = 0x00000400
+STATUS_TRACK_RESTARTED = 0x00000800
 
 # Any rejection bit: the entry carries no usable prediction.
 STATUS_REJECTED_ANY = 0x00000300
@@ -104,7 +105,7 @@ class PerceptionSnapshot(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.PerceptionSnapshot.v2"
+        return "hatn.PerceptionSnapshot.v3"
 
 
 class Mode(ctypes.Structure):
@@ -133,7 +134,7 @@ class AgentPrediction(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.AgentPrediction.v2"
+        return "hatn.AgentPrediction.v3"
 
 
 class PredictionFrame(ctypes.Structure):
@@ -149,12 +150,13 @@ class PredictionFrame(ctypes.Structure):
         ("rejected_agents", ctypes.c_uint32),
         ("instance", ctypes.c_uint64),
         ("published_ns", ctypes.c_uint64),
+        ("input_wait_ns", ctypes.c_uint64),
         ("agents", AgentPrediction * MAX_AGENTS),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.PredictionFrame.v2"
+        return "hatn.PredictionFrame.v3"
 
 
 class Heartbeat(ctypes.Structure):
@@ -169,13 +171,15 @@ class Heartbeat(ctypes.Structure):
         ("rejected_snapshots", ctypes.c_uint64),
         ("rejected_agents", ctypes.c_uint64),
         ("last_source_seq", ctypes.c_uint64),
+        ("skipped_snapshots", ctypes.c_uint64),
+        ("duplicate_snapshots", ctypes.c_uint64),
         ("tracked_agents", ctypes.c_uint32),
         ("_reserved", ctypes.c_uint32),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.Heartbeat.v2"
+        return "hatn.Heartbeat.v3"
 
 
 # name -> (size, alignment, {field: (offset, size)}), as rustc laid them out.
@@ -216,7 +220,7 @@ RUST_LAYOUT = {
         "source_stamp_ns": (56, 8),
         "modes": (64, 1104),
     }),
-    "PredictionFrame": (149568, 8, {
+    "PredictionFrame": (149576, 8, {
         "layout_version": (0, 4),
         "len": (4, 4),
         "seq": (8, 8),
@@ -227,9 +231,10 @@ RUST_LAYOUT = {
         "rejected_agents": (44, 4),
         "instance": (48, 8),
         "published_ns": (56, 8),
-        "agents": (64, 149504),
+        "input_wait_ns": (64, 8),
+        "agents": (72, 149504),
     }),
-    "Heartbeat": (72, 8, {
+    "Heartbeat": (88, 8, {
         "layout_version": (0, 4),
         "pid": (4, 4),
         "instance": (8, 8),
@@ -239,8 +244,10 @@ RUST_LAYOUT = {
         "rejected_snapshots": (40, 8),
         "rejected_agents": (48, 8),
         "last_source_seq": (56, 8),
-        "tracked_agents": (64, 4),
-        "_reserved": (68, 4),
+        "skipped_snapshots": (64, 8),
+        "duplicate_snapshots": (72, 8),
+        "tracked_agents": (80, 4),
+        "_reserved": (84, 4),
     }),
 }
 

@@ -397,7 +397,6 @@ class Client:
         self._held = None  # (sample, PredictionFrame view)
         self._last_returned = None  # (instance, seq)
         self._heartbeat: Optional[Heartbeat] = None
-        self._heartbeat_at = 0.0
         self._last_rebuild_try = None
         self._cleaned_for_silence = False
         self.stats = ClientStats()
@@ -456,7 +455,7 @@ class Client:
         self._pump_heartbeat()
         return (
             self._heartbeat is not None
-            and time.monotonic() - self._heartbeat_at <= self._config.heartbeat_timeout_s
+            and self._silent_for() <= self._config.heartbeat_timeout_s
         )
 
     # -- reading ------------------------------------------------------------------------------
@@ -556,18 +555,31 @@ class Client:
         freshness, age = self._judge(frame)
         return FrameRef(sample, frame, freshness, age)
 
+    def _silent_for(self) -> float:
+        """Seconds since the newest heartbeat was *sent*: the daemon stamps with the machine's
+        CLOCK_MONOTONIC, which time.monotonic_ns() reads too (a beat that sat in the queue
+        while the daemon was stopped must not make it look alive)."""
+        hb = self._heartbeat
+        if hb is None:
+            return float("inf")
+        return max(time.monotonic_ns() - hb.stamp_ns, 0) * 1e-9
+
     def _judge(self, frame: PredictionFrame):
         hb = self._heartbeat
         if hb is None:
             return Freshness(StaleReason.DAEMON_SILENT, float("inf")), None
-        silent_for = time.monotonic() - self._heartbeat_at
+        now_ns = time.monotonic_ns()
+        silent_for = max(now_ns - hb.stamp_ns, 0) * 1e-9
         cfg = self._config
         if silent_for > cfg.heartbeat_timeout_s:
             return Freshness(StaleReason.DAEMON_SILENT, silent_for), None
         if frame.instance != hb.instance:
             return Freshness(StaleReason.OTHER_INSTANCE, float(frame.instance)), None
-        # Both stamps are on the daemon's clock; add what passed here since the beat.
-        age = max((hb.stamp_ns - frame.published_ns) * 1e-9 + silent_for, 0.0)
+        # Since the snapshot reached the daemon: publish to now, the compute time, and at most
+        # the snapshot's wait in the daemon's queue (large after a stall).
+        age = (
+            max(now_ns - frame.published_ns, 0) + frame.compute_ns + frame.input_wait_ns
+        ) * 1e-9
         if age > cfg.max_frame_age_s:
             return Freshness(StaleReason.TOO_OLD, age), age
         lag = max(hb.ticks - frame.seq, 0)
@@ -638,7 +650,6 @@ class Client:
                     if self._heartbeat is not None and self._heartbeat.instance != beat.instance:
                         self.stats.daemon_restarts += 1
                     self._heartbeat = beat
-                    self._heartbeat_at = time.monotonic()
                     self._cleaned_for_silence = False
             except Exception:  # noqa: BLE001
                 self._break_ports("receiving a heartbeat")
@@ -646,7 +657,7 @@ class Client:
         if (
             not self._cleaned_for_silence
             and self._heartbeat is not None
-            and time.monotonic() - self._heartbeat_at > self._config.heartbeat_timeout_s
+            and self._silent_for() > self._config.heartbeat_timeout_s
         ):
             self._cleaned_for_silence = True
             self._node.try_cleanup_dead_nodes()
