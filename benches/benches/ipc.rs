@@ -7,9 +7,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use hatn::service::{self, RunOptions, ServiceConfig, Settings};
 use hatn_benches::{TICK_NS, scene};
 use hatn_client::{Client, ClientConfig};
+use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
 /// A service loop on its own thread; stopped and joined on drop.
 struct InProcessDaemon {

@@ -5,10 +5,10 @@
 use std::sync::Arc;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use hatn::engine::{Engine, EngineConfig, PathCv};
-use hatn::map::Map;
 use hatn::sim::{SimConfig, simulate};
 use hatn_benches::{TICK_NS, engine, frame, scene};
+use hatn_core::engine::{Engine, EngineConfig, PathCv};
+use hatn_core::map::Map;
 use hatn_types::{AgentState, MAX_AGENTS, PerceptionSnapshot};
 
 fn tick(c: &mut Criterion) {

@@ -1,6 +1,6 @@
 //! Shared inputs of the benches: synthetic scenes of `n` vehicles.
 
-use hatn::engine::{ConstantVelocity, Engine, EngineConfig};
+use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig};
 use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
 
 pub const TICK_NS: u64 = 100_000_000;

@@ -6,10 +6,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 
 use std::sync::Arc;
 
-use hatn::engine::{ConstantVelocity, Engine, EngineConfig, PathCv, Predictor, Scene};
-use hatn::map::Map;
 use hatn::sim::{SimConfig, simulate};
 use hatn_benches::{TICK_NS, frame, scene};
+use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig, PathCv, Predictor, Scene};
+use hatn_core::map::Map;
 use hatn_types::{AgentPrediction, AgentState, MAX_AGENTS, PerceptionSnapshot, status};
 
 /// Constant velocity that always splits over the two threads, so the worker path is covered.

@@ -28,7 +28,7 @@ fn built_dir() -> &'static Path {
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let mut cmd = Command::new(cargo);
         cmd.args([
-            "build", "--quiet", "-p", "hatn", "--bin", "hatnd", "--bin", "hatn",
+            "build", "--quiet", "-p", "hatnd", "--bin", "hatnd", "-p", "hatn", "--bin", "hatn",
         ]);
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");

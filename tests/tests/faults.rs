@@ -341,9 +341,8 @@ fn a_corrupted_service_is_reported_as_that() {
         return;
     };
     // What a process dying half-way through creating the service leaves behind.
-    let mut perms = std::fs::metadata(&file).unwrap().permissions();
-    perms.set_readonly(false);
-    std::fs::set_permissions(&file, perms).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o600)).unwrap();
     std::fs::write(&file, "garbage").unwrap();
 
     let cfg = hatn_client::ClientConfig {

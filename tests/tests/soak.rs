@@ -194,7 +194,7 @@ fn soak_faults_restarts_and_memory() {
     let mut readers: Vec<Child> = (0..2).map(|_| spawn_reader(&prefix)).collect();
     let mut writer = connect(&prefix);
     let mut silent = SilentWriter::open(&prefix);
-    let mut rng = Rng(0x5EED_0F_50AC);
+    let mut rng = Rng(0x005E_ED0F_50AC);
     let start = Instant::now();
     let mut next_daemon_kill = start + Duration::from_secs(40);
     let mut next_reader_kill = start + Duration::from_secs(15);

@@ -1,0 +1,300 @@
+//! hatnd settings: defaults, overridden by a TOML file, overridden by the command line.
+//!
+//! One struct serves both the file and the command line, so every key of `hatnd.toml` is also
+//! a flag (`forget_after_s` <-> `--forget-after-s`) and `hatnd --help` documents both.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+use hatn_core::engine::{EngineConfig, Limits};
+
+/// Every setting, all optional: unset means "take it from the next layer".
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize, clap::Args)]
+#[serde(deny_unknown_fields)]
+pub struct Settings {
+    /// Service prefix: services are PREFIX/perception, PREFIX/predictions, PREFIX/heartbeat
+    /// [default: hatn]
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Lanelet2 map (.osm) for route inference; without it every agent gets the kinematic
+    /// fallback
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Directory of a trained model; without it the constant-velocity fallback is served
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)
+    /// [default: 100]
+    #[arg(long)]
+    pub heartbeat_ms: Option<u64>,
+    /// Longest sleep between looks at the perception input when no wake-up arrives,
+    /// milliseconds [default: 20]
+    #[arg(long)]
+    pub poll_ms: Option<u64>,
+    /// How often dead clients' shared-memory ports are cleaned up, seconds [default: 2]
+    #[arg(long)]
+    pub cleanup_every_s: Option<f64>,
+    /// Compute threads for the tick, 1 or 2 [default: 2]
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Below this many agents a tick stays on one thread [default: 32]
+    #[arg(long)]
+    pub parallel_min_agents: Option<usize>,
+    /// Track slots kept (at least 128) [default: 256]
+    #[arg(long)]
+    pub max_tracks: Option<usize>,
+    /// Forget a track unseen for this long, seconds [default: 2]
+    #[arg(long)]
+    pub forget_after_s: Option<f64>,
+    /// A snapshot stamped more than this after the last accepted one is rejected unless the
+    /// next ones confirm the jump (a corrupt stamp costs one snapshot), seconds [default: 5]
+    #[arg(long)]
+    pub max_forward_jump_s: Option<f64>,
+    /// Snapshots in a row on another clock (stamps going backwards, or past
+    /// max_forward_jump_s) before the perception clock is taken as reset and followed
+    /// (histories cleared) [default: 3]
+    #[arg(long)]
+    pub clock_reset_after: Option<u32>,
+    /// Reject agents faster than this, m/s [default: 90]
+    #[arg(long)]
+    pub max_speed_mps: Option<f32>,
+    /// Reject agents farther than this from the map origin in x or y, metres [default: 1e6]
+    #[arg(long)]
+    pub max_abs_coord_m: Option<f32>,
+    /// Reject agents longer or wider than this, metres [default: 50]
+    #[arg(long)]
+    pub max_size_m: Option<f32>,
+    /// Largest acceleration believed of a track between two snapshots, m/s² [default: 12]
+    #[arg(long)]
+    pub max_accel_mps2: Option<f32>,
+    /// A track whose new position is farther than this (plus what max_accel_mps2 allows)
+    /// from its own constant-velocity motion restarts as a new object, metres [default: 2]
+    #[arg(long)]
+    pub max_jump_m: Option<f32>,
+    /// Log filter (tracing EnvFilter syntax, e.g. `info` or `hatn=debug`; debug shows per-stage
+    /// timings); RUST_LOG is used when neither this nor the file sets it [default: info]
+    #[arg(long)]
+    pub log: Option<String>,
+}
+
+impl Settings {
+    /// Reads a TOML file of settings.
+    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
+        Self::from_toml(&text).with_context(|| format!("bad config {}", path.display()))
+    }
+
+    pub fn from_toml(text: &str) -> anyhow::Result<Self> {
+        // toml's messages span several lines (position, source excerpt, problem); join the
+        // position, the problem and the offending source line into one.
+        toml::from_str(text).map_err(|e| {
+            let msg = e.to_string();
+            let mut lines = msg.lines().map(str::trim).filter(|l| !l.is_empty());
+            let position = lines.next().unwrap_or("invalid TOML").to_owned();
+            let rest: Vec<&str> = lines.collect();
+            let source = rest
+                .iter()
+                .filter_map(|l| {
+                    l.split_once(" | ")
+                        .filter(|(n, _)| n.trim().parse::<u32>().is_ok())
+                })
+                .map(|(_, src)| src.trim())
+                .next();
+            let problem = rest.iter().rev().find(|l| !l.contains('|')).copied();
+            let mut one = position;
+            if let Some(p) = problem {
+                one.push_str(": ");
+                one.push_str(p);
+            }
+            if let Some(src) = source {
+                one.push_str(&format!(" (in `{src}`)"));
+            }
+            anyhow::anyhow!(one)
+        })
+    }
+
+    /// `self` where set, else `lower`.
+    pub fn over(self, lower: Settings) -> Settings {
+        Settings {
+            prefix: self.prefix.or(lower.prefix),
+            map: self.map.or(lower.map),
+            model: self.model.or(lower.model),
+            heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
+            poll_ms: self.poll_ms.or(lower.poll_ms),
+            cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
+            threads: self.threads.or(lower.threads),
+            parallel_min_agents: self.parallel_min_agents.or(lower.parallel_min_agents),
+            max_tracks: self.max_tracks.or(lower.max_tracks),
+            forget_after_s: self.forget_after_s.or(lower.forget_after_s),
+            max_forward_jump_s: self.max_forward_jump_s.or(lower.max_forward_jump_s),
+            clock_reset_after: self.clock_reset_after.or(lower.clock_reset_after),
+            max_speed_mps: self.max_speed_mps.or(lower.max_speed_mps),
+            max_abs_coord_m: self.max_abs_coord_m.or(lower.max_abs_coord_m),
+            max_size_m: self.max_size_m.or(lower.max_size_m),
+            max_accel_mps2: self.max_accel_mps2.or(lower.max_accel_mps2),
+            max_jump_m: self.max_jump_m.or(lower.max_jump_m),
+            log: self.log.or(lower.log),
+        }
+    }
+}
+
+/// Resolved, checked settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceConfig {
+    pub prefix: String,
+    pub map: Option<PathBuf>,
+    pub model: Option<PathBuf>,
+    pub heartbeat_ms: u64,
+    pub poll_ms: u64,
+    pub cleanup_every_s: f64,
+    pub log: Option<String>,
+    pub engine: EngineConfig,
+}
+
+impl ServiceConfig {
+    /// Fills unset values with defaults and checks ranges; errors name the setting.
+    pub fn resolve(s: Settings) -> anyhow::Result<Self> {
+        let d = EngineConfig::default();
+        let limits = Limits::default();
+        let cfg = ServiceConfig {
+            prefix: s
+                .prefix
+                .unwrap_or_else(|| hatn_types::service::DEFAULT_PREFIX.to_owned()),
+            map: s.map,
+            model: s.model,
+            heartbeat_ms: s.heartbeat_ms.unwrap_or(100),
+            poll_ms: s.poll_ms.unwrap_or(20),
+            cleanup_every_s: s.cleanup_every_s.unwrap_or(2.0),
+            log: s.log,
+            engine: EngineConfig {
+                max_tracks: s.max_tracks.unwrap_or(d.max_tracks),
+                forget_after_s: s.forget_after_s.unwrap_or(d.forget_after_s),
+                threads: s.threads.unwrap_or(d.threads),
+                parallel_min_agents: s.parallel_min_agents.unwrap_or(d.parallel_min_agents),
+                max_forward_jump_s: s.max_forward_jump_s.unwrap_or(d.max_forward_jump_s),
+                clock_reset_after: s.clock_reset_after.unwrap_or(d.clock_reset_after),
+                limits: Limits {
+                    max_abs_coord_m: s.max_abs_coord_m.unwrap_or(limits.max_abs_coord_m),
+                    max_speed_mps: s.max_speed_mps.unwrap_or(limits.max_speed_mps),
+                    max_size_m: s.max_size_m.unwrap_or(limits.max_size_m),
+                    max_accel_mps2: s.max_accel_mps2.unwrap_or(limits.max_accel_mps2),
+                    max_jump_m: s.max_jump_m.unwrap_or(limits.max_jump_m),
+                },
+            },
+        };
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        let p = &self.prefix;
+        let prefix_ok = !p.is_empty()
+            && p.chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '/' | '.'));
+        anyhow::ensure!(
+            prefix_ok,
+            "prefix '{p}' is invalid (use letters, digits, '-', '_', '.' and '/')"
+        );
+        anyhow::ensure!(
+            (1..=60_000).contains(&self.heartbeat_ms),
+            "heartbeat_ms = {} is out of range 1..=60000",
+            self.heartbeat_ms
+        );
+        anyhow::ensure!(
+            (1..=1000).contains(&self.poll_ms),
+            "poll_ms = {} is out of range 1..=1000",
+            self.poll_ms
+        );
+        anyhow::ensure!(
+            self.cleanup_every_s.is_finite() && self.cleanup_every_s > 0.0,
+            "cleanup_every_s = {} must be a positive number",
+            self.cleanup_every_s
+        );
+        let e = &self.engine;
+        anyhow::ensure!(
+            (1..=2).contains(&e.threads),
+            "threads = {} must be 1 or 2",
+            e.threads
+        );
+        anyhow::ensure!(
+            (hatn_types::MAX_AGENTS..=1_000_000).contains(&e.max_tracks),
+            "max_tracks = {} must be at least {}",
+            e.max_tracks,
+            hatn_types::MAX_AGENTS
+        );
+        anyhow::ensure!(
+            e.forget_after_s.is_finite() && e.forget_after_s > 0.0,
+            "forget_after_s = {} must be a positive number",
+            e.forget_after_s
+        );
+        anyhow::ensure!(
+            e.max_forward_jump_s.is_finite() && e.max_forward_jump_s > 0.0,
+            "max_forward_jump_s = {} must be a positive number",
+            e.max_forward_jump_s
+        );
+        anyhow::ensure!(
+            e.clock_reset_after >= 1,
+            "clock_reset_after must be at least 1"
+        );
+        for (name, v) in [
+            ("max_speed_mps", e.limits.max_speed_mps),
+            ("max_abs_coord_m", e.limits.max_abs_coord_m),
+            ("max_size_m", e.limits.max_size_m),
+            ("max_accel_mps2", e.limits.max_accel_mps2),
+            ("max_jump_m", e.limits.max_jump_m),
+        ] {
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0,
+                "{name} = {v} must be a positive number"
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_then_cli_override_defaults() {
+        let file = Settings::from_toml("prefix = \"from-file\"\nthreads = 1\nheartbeat_ms = 50\n")
+            .unwrap();
+        let cli = Settings {
+            threads: Some(2),
+            ..Settings::default()
+        };
+        let c = ServiceConfig::resolve(cli.over(file)).unwrap();
+        assert_eq!(c.prefix, "from-file");
+        assert_eq!(c.engine.threads, 2);
+        assert_eq!(c.heartbeat_ms, 50);
+        assert_eq!(c.poll_ms, 20);
+    }
+
+    #[test]
+    fn bad_values_give_one_line() {
+        let e = Settings::from_toml("threads = \"two\"")
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains('\n'), "{e}");
+        let e = Settings::from_toml("thread = 2").unwrap_err().to_string();
+        assert!(e.contains("thread"), "{e}");
+        let e = ServiceConfig::resolve(Settings {
+            threads: Some(3),
+            ..Settings::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("threads"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_example_parses() {
+        let text = include_str!("../deploy/hatnd.toml");
+        let s = Settings::from_toml(text).unwrap();
+        ServiceConfig::resolve(s).unwrap();
+    }
+}

@@ -1,0 +1,415 @@
+//! The `hatnd` service: iceoryx2 in, engine tick, iceoryx2 out; config, lifecycle, health.
+//!
+//! Services of one deployment (prefix `P`, see [`hatn_types::service`]):
+//! - `P/perception`: publish-subscribe of [`PerceptionSnapshot`], plus an event service of the
+//!   same name that writers notify so the daemon wakes at once (it also polls every `poll_ms`).
+//! - `P/predictions`: publish-subscribe of [`PredictionFrame`] with a history of one, so a
+//!   client that connects or wakes late still borrows the newest frame in place (this is the
+//!   latest-frame query: zero-copy, unlike a blackboard, whose reads copy), plus an event service
+//!   notified after every frame.
+//! - `P/heartbeat`: publish-subscribe of [`Heartbeat`], after every frame and every
+//!   `heartbeat_ms` when idle; clients judge staleness and restarts by it.
+//!
+//! The service knows nothing of models: it hands snapshots to the [`Engine`] and publishes what
+//! it writes. Frames are written in place in the loaned shared-memory sample (~150 KiB, never
+//! on the stack).
+
+pub mod config;
+mod ports;
+
+use std::hash::{BuildHasher, Hasher};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use hatn_types::{Heartbeat, LAYOUT_VERSION, PerceptionSnapshot, PredictionFrame, ServiceNames};
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::prelude::*;
+
+pub use config::{ServiceConfig, Settings};
+pub use ports::{Ipc, MAX_CLIENTS, MAX_PERCEPTION_WRITERS};
+
+use hatn_core::engine::{ConstantVelocity, Engine, PathCv, Predictor, SnapshotRejection};
+use hatn_core::map::Map;
+
+/// Everything hatnd loads before it opens any IPC; a failure here is the one line it refuses
+/// to start with.
+pub struct Loaded {
+    pub config: ServiceConfig,
+    pub map: Option<Arc<Map>>,
+}
+
+/// Loads the map and checks the model directory.
+pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
+    let map = match &config.map {
+        Some(path) => {
+            let m = Map::load(path).context("loading the map")?;
+            tracing::info!(
+                map = %m.name,
+                lanelets = m.lanelets.len(),
+                paths = m.reference_paths.len(),
+                "map loaded"
+            );
+            Some(Arc::new(m))
+        }
+        None => None,
+    };
+    if let Some(dir) = &config.model {
+        check_model_dir(dir)?;
+    }
+    Ok(Loaded { config, map })
+}
+
+fn check_model_dir(dir: &Path) -> anyhow::Result<()> {
+    if !dir.is_dir() {
+        bail!("model {}: not a directory", dir.display());
+    }
+    // The learned model (SGN/EDN/MEKF) is not in this build yet; serving the fallback while
+    // the operator asked for a model would hide that.
+    bail!(
+        "model {}: learned models are not supported by this build yet (start without --model to serve the constant-velocity fallback)",
+        dir.display()
+    )
+}
+
+/// How [`run`] is stopped.
+#[derive(Clone, Default)]
+pub struct RunOptions {
+    /// Install SIGINT/SIGTERM handling (the binary does; in-process users do not).
+    pub handle_signals: bool,
+    /// Set to stop the loop (checked at least every `poll_ms`).
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// What a run did, logged at shutdown.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    pub instance: u64,
+    pub ticks: u64,
+    pub rejected_snapshots: u64,
+    pub rejected_agents: u64,
+    pub unpublished_ticks: u64,
+    /// Snapshots of a backlog taken into the histories without a frame of their own.
+    pub skipped_snapshots: u64,
+}
+
+/// Serves until stopped: with a map, the route-aware [`PathCv`] (one mode per path inferred
+/// online); without one, constant velocity.
+pub fn run(loaded: Loaded, opts: RunOptions) -> anyhow::Result<RunSummary> {
+    const THREAD: &str = "starting the engine's second thread";
+    match loaded.map.clone() {
+        Some(map) => {
+            let engine =
+                Engine::new(loaded.config.engine, PathCv::default(), Some(map)).context(THREAD)?;
+            serve(&loaded.config, engine, opts)
+        }
+        None => {
+            let engine = Engine::new(loaded.config.engine, ConstantVelocity::default(), None)
+                .context(THREAD)?;
+            serve(&loaded.config, engine, opts)
+        }
+    }
+}
+
+fn random_instance() -> u64 {
+    // RandomState is seeded from the OS per process; mix in pid and time for good measure.
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(t.as_nanos());
+    }
+    h.finish() | 1
+}
+
+/// Rate limit for warnings about bad input: the first few, then every 100th.
+fn should_warn(count: u64) -> bool {
+    count <= 5 || count.is_multiple_of(100)
+}
+
+/// Serves `engine` under `config.prefix` until a signal or `opts.stop`.
+pub fn serve<P: Predictor>(
+    config: &ServiceConfig,
+    mut engine: Engine<P>,
+    opts: RunOptions,
+) -> anyhow::Result<RunSummary> {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(if opts.handle_signals {
+            SignalHandlingMode::HandleTerminationRequests
+        } else {
+            SignalHandlingMode::Disabled
+        })
+        .create::<Ipc>()
+        .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node: {e:?}"))?;
+    // A killed hatnd or client leaves its ports in shared memory; remove them before opening.
+    let cleaned = node.try_cleanup_dead_nodes();
+    if cleaned.cleanups + cleaned.failed_cleanups > 0 {
+        tracing::info!(
+            cleaned = cleaned.cleanups,
+            failed = cleaned.failed_cleanups,
+            "removed resources of dead iceoryx2 nodes"
+        );
+    }
+    let prefix = config.prefix.as_str();
+    let ports = ports::open(&node, prefix)?;
+    let instance = random_instance();
+    // The machine's monotonic clock, which every client reads too (hatn_types::clock).
+    let clock_ns = hatn_types::clock::monotonic_ns;
+    // Used when no shared-memory frame can be loaned, so the histories still advance.
+    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
+    let mut scratch: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
+
+    tracing::info!(
+        prefix,
+        predictor = engine.predictor().name(),
+        map = engine.map().map(|m| m.name.as_str()).unwrap_or("none"),
+        threads = engine.config().threads,
+        layout = LAYOUT_VERSION,
+        pid = std::process::id(),
+        perception = %ServiceNames::new(prefix).full(hatn_types::service::PERCEPTION),
+        predictions = %ServiceNames::new(prefix).full(hatn_types::service::PREDICTIONS),
+        "hatnd serving"
+    );
+
+    let heartbeat_every = Duration::from_millis(config.heartbeat_ms);
+    let poll = Duration::from_millis(config.poll_ms);
+    let cleanup_every = Duration::from_secs_f64(config.cleanup_every_s);
+    let mut next_cleanup = Instant::now() + cleanup_every;
+    let mut hb_seq = 0u64;
+    let mut last_source_seq = 0u64;
+    let mut summary = RunSummary {
+        instance,
+        ..RunSummary::default()
+    };
+    let mut ipc_errors = 0u64;
+
+    let mut send_heartbeat = |engine: &Engine<P>, last_source_seq: u64, skipped: u64| {
+        hb_seq += 1;
+        let s = engine.stats();
+        let beat = Heartbeat {
+            layout_version: LAYOUT_VERSION,
+            pid: std::process::id(),
+            instance,
+            seq: hb_seq,
+            stamp_ns: clock_ns(),
+            ticks: s.ticks,
+            rejected_snapshots: s.rejected_snapshots,
+            rejected_agents: s.rejected_agents,
+            last_source_seq,
+            skipped_snapshots: skipped,
+            duplicate_snapshots: s.duplicate_snapshots,
+            tracked_agents: engine.tracks().active() as u32,
+            _reserved: 0,
+        };
+        if let Err(e) = ports.heartbeat.send_copy(beat) {
+            tracing::warn!(error = ?e, "sending a heartbeat failed");
+        }
+    };
+    send_heartbeat(&engine, 0, 0);
+    let mut next_heartbeat = Instant::now() + heartbeat_every;
+    // When the loop last found the input queue empty: whatever it takes later has waited at
+    // most since then (the bound each frame carries as `input_wait_ns`).
+    let mut last_empty = Instant::now();
+
+    loop {
+        match node.wait(Duration::ZERO) {
+            Err(NodeWaitFailure::TerminationRequest) => {
+                tracing::info!("termination requested");
+                break;
+            }
+            // Another signal interrupted the (zero) sleep: nothing to stop for.
+            Err(NodeWaitFailure::Interrupt) | Ok(()) => {}
+        }
+        if opts
+            .stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
+        {
+            break;
+        }
+        let wait = next_heartbeat
+            .saturating_duration_since(Instant::now())
+            .min(poll);
+        // Bounded: a writer that never notifies is still served within `poll_ms`, and
+        // heartbeats keep their period while no perception arrives.
+        if let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait) {
+            // Interrupted by a signal, or the event side broke: the poll still serves input.
+            tracing::debug!(error = ?e, "waiting for perception wake-ups failed");
+            std::thread::sleep(wait.min(Duration::from_millis(1)));
+        }
+        // Everything queued: the newest snapshot is answered, older ones (a backlog after a
+        // stall) only feed the histories, so no frame answers stale input.
+        let mut newest = None;
+        loop {
+            match ports.perception.receive() {
+                Ok(Some(sample)) => {
+                    if let Some(older) = newest.replace(sample) {
+                        summary.skipped_snapshots += 1;
+                        let _ = engine.observe(older.payload());
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    ipc_errors += 1;
+                    if should_warn(ipc_errors) {
+                        tracing::warn!(error = ?e, "receiving a snapshot failed");
+                    }
+                    break;
+                }
+            }
+        }
+        let taken = Instant::now();
+        let input_wait = taken - last_empty;
+        last_empty = taken;
+        if let Some(sample) = newest {
+            let snapshot: &PerceptionSnapshot = sample.payload();
+            let published = tick_and_publish(
+                &mut engine,
+                &ports,
+                snapshot,
+                &mut scratch,
+                instance,
+                Received {
+                    at: taken,
+                    waited: input_wait,
+                },
+                &clock_ns,
+            );
+            match published {
+                Ok(Some(p)) => {
+                    last_source_seq = snapshot.seq;
+                    if !p {
+                        summary.unpublished_ticks += 1;
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    ipc_errors += 1;
+                    if should_warn(ipc_errors) {
+                        tracing::warn!("{e:#}");
+                    }
+                }
+            }
+            drop(sample);
+            send_heartbeat(&engine, last_source_seq, summary.skipped_snapshots);
+            next_heartbeat = Instant::now() + heartbeat_every;
+        }
+        let now = Instant::now();
+        if now >= next_heartbeat {
+            send_heartbeat(&engine, last_source_seq, summary.skipped_snapshots);
+            next_heartbeat = now + heartbeat_every;
+        }
+        if now >= next_cleanup {
+            // Dead clients hold samples and port slots until their nodes are removed.
+            let c = node.try_cleanup_dead_nodes();
+            if c.cleanups > 0 {
+                tracing::info!(cleaned = c.cleanups, "removed resources of dead clients");
+            }
+            next_cleanup = now + cleanup_every;
+        }
+    }
+    let s = engine.stats();
+    summary.ticks = s.ticks;
+    summary.rejected_snapshots = s.rejected_snapshots;
+    summary.rejected_agents = s.rejected_agents;
+    tracing::info!(
+        ticks = s.ticks,
+        rejected_snapshots = s.rejected_snapshots,
+        rejected_agents = s.rejected_agents,
+        skipped_snapshots = summary.skipped_snapshots,
+        duplicate_snapshots = s.duplicate_snapshots,
+        clock_resets = s.clock_resets,
+        track_restarts = s.track_restarts,
+        "hatnd stopped"
+    );
+    Ok(summary)
+}
+
+/// When the service took a snapshot out of its queue, and how long it may have waited there.
+#[derive(Debug, Clone, Copy)]
+struct Received {
+    at: Instant,
+    waited: Duration,
+}
+
+/// Runs one tick into a loaned frame and publishes it. `Ok(Some(true))`: published;
+/// `Ok(Some(false))`: ticked into the scratch frame (no sample could be loaned);
+/// `Ok(None)`: the snapshot was rejected.
+fn tick_and_publish<P: Predictor>(
+    engine: &mut Engine<P>,
+    ports: &ports::Ports,
+    snapshot: &PerceptionSnapshot,
+    scratch: &mut PredictionFrame,
+    instance: u64,
+    received: Received,
+    clock_ns: &dyn Fn() -> u64,
+) -> anyhow::Result<Option<bool>> {
+    let loaned = ports.predictions.loan_uninit();
+    let mut sample = match loaned {
+        Ok(mut s) => {
+            // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only), so
+            // zeroing the loaned memory in place initialises it fully.
+            unsafe {
+                std::ptr::write_bytes(s.payload_mut().as_mut_ptr(), 0, 1);
+                Some(s.assume_init())
+            }
+        }
+        Err(e) => {
+            tracing::warn!(error = ?e, "no frame could be loaned; ticking without publishing");
+            None
+        }
+    };
+    let out: &mut PredictionFrame = match sample.as_mut() {
+        Some(s) => s.payload_mut(),
+        None => scratch,
+    };
+    let report = match engine.tick(snapshot, out) {
+        Ok(r) => r,
+        Err(SnapshotRejection::Duplicate { stamp_ns }) => {
+            // A stalled perception republishing: nothing new to answer.
+            tracing::debug!(seq = snapshot.seq, stamp_ns, "duplicate snapshot skipped");
+            return Ok(None);
+        }
+        Err(rejection) => {
+            let n = engine.stats().rejected_snapshots;
+            if should_warn(n) {
+                tracing::warn!(
+                    seq = snapshot.seq,
+                    rejected_snapshots = n,
+                    "snapshot skipped: {rejection}"
+                );
+            }
+            return Ok(None);
+        }
+    };
+    out.instance = instance;
+    let t_send = Instant::now();
+    out.compute_ns = (t_send - received.at).as_nanos() as u64;
+    out.input_wait_ns = received.waited.as_nanos() as u64;
+    out.published_ns = clock_ns();
+    let seq = out.seq;
+    let Some(sample) = sample else {
+        return Ok(Some(false));
+    };
+    sample
+        .send()
+        .map_err(|e| anyhow::anyhow!("publishing frame {seq} failed: {e:?}"))?;
+    let _ = ports.frame_events.notify();
+    tracing::debug!(
+        seq,
+        source_seq = snapshot.seq,
+        agents = report.agents,
+        rejected = report.rejected,
+        tracked = report.tracked,
+        validate_us = report.validate_ns as f64 / 1e3,
+        history_us = report.history_ns as f64 / 1e3,
+        predict_us = report.predict_ns as f64 / 1e3,
+        publish_us = t_send.elapsed().as_nanos() as f64 / 1e3,
+        "tick"
+    );
+    if report.rejected > 0 {
+        tracing::debug!(seq, rejected = report.rejected, "agents rejected");
+    }
+    Ok(Some(true))
+}

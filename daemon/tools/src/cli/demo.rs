@@ -1,0 +1,405 @@
+//! `hatn demo`: the whole product in one command. Simulates a scene (or takes a recording),
+//! starts hatnd as a child process, replays the scene through the real client as live
+//! perception, prints a summary (vehicles, ticks, online ADE/FDE, latency seen by the client),
+//! draws one predicted frame, and always stops the child.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use hatn_client::{Client, ClientConfig};
+use hatn_types::T_F;
+use plotters::prelude::RGBAColor;
+use serde::Serialize;
+
+use super::replay::{self, KeptFrame, Rate, ReplayOptions, ReplayReport};
+use crate::render::header::Swatch;
+use crate::render::style::track_color;
+use crate::render::{KeyItem, SceneRenderer, TrajectoryKind, VehicleShape, scene_key};
+use crate::sim::{SceneKind, SimConfig, simulate};
+use hatn_core::data::{ReadOptions, Recording, read_file};
+use hatn_core::map::Map;
+use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
+
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Synthetic scene to simulate.
+    #[arg(long, value_enum, default_value_t = SceneKind::Intersection)]
+    pub scene: SceneKind,
+    /// Simulated seconds (10 frames each).
+    #[arg(long, default_value_t = 60.0)]
+    pub duration_s: f64,
+    /// Simulation seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Replay this INTERACTION recording instead of simulating (needs --map).
+    #[arg(long)]
+    pub tracks: Option<PathBuf>,
+    /// Map of --tracks.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Publishing rate: frames per second, or `max`.
+    #[arg(long, default_value = "max")]
+    pub rate: Rate,
+    /// Directory for the scene files and the picture [default: <temp dir>/hatn-demo]
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run as the daemon child (used when no hatnd binary sits beside hatn).
+    #[arg(long, hide = true)]
+    pub serve_prefix: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    scene: String,
+    /// How the daemon was started: the hatnd binary, or this binary in daemon mode.
+    daemon: String,
+    vehicles: usize,
+    ticks: u64,
+    samples: usize,
+    picture: Option<PathBuf>,
+    replay: ReplayReport,
+}
+
+/// A child hatnd, stopped with SIGTERM (then SIGKILL) however the demo ends.
+struct ChildDaemon {
+    child: Child,
+}
+
+impl ChildDaemon {
+    fn stop(&mut self) -> Option<std::process::ExitStatus> {
+        if let Ok(Some(st)) = self.child.try_wait() {
+            return Some(st);
+        }
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            // SAFETY: plain kill(2) on the pid of our own child, which has not been reaped.
+            unsafe {
+                libc::kill(pid, libc::SIGTERM);
+            }
+        }
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return Some(st);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        self.child.wait().ok()
+    }
+}
+
+impl Drop for ChildDaemon {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Whether `hatnd` was linked from the same service and engine code as this executable:
+/// `cargo run -p hatn` rebuilds only hatn (and the hatnd *library* it links), so a hatnd
+/// binary beside it may be older than those sources (even of another wire layout). In a cargo
+/// target directory that shows as a hatnd older than the newest `libhatnd`/`libhatn_core`
+/// rlib; an installed pair (no `deps/` beside it) is taken as built together.
+fn is_current(hatnd: &Path, exe: &Path) -> bool {
+    let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let Some(built) = mtime(hatnd) else {
+        return false;
+    };
+    let Some(deps) = exe.parent().map(|d| d.join("deps")) else {
+        return true;
+    };
+    let Ok(entries) = std::fs::read_dir(&deps) else {
+        return true;
+    };
+    let newest_lib = entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            (name.starts_with("libhatnd-") || name.starts_with("libhatn_core-"))
+                && name.ends_with(".rlib")
+        })
+        .filter_map(|e| mtime(&e.path()))
+        .max();
+    newest_lib.is_none_or(|lib| built >= lib)
+}
+
+/// Starts hatnd beside the current executable when it is as new as this one, else (none
+/// there, e.g. after `cargo run --bin hatn`, or an older one) this executable in daemon mode:
+/// the same service code.
+fn start_daemon(prefix: &str, map: Option<&Path>) -> anyhow::Result<(ChildDaemon, String)> {
+    let exe = std::env::current_exe().context("finding the current executable")?;
+    let hatnd = exe.with_file_name(format!("hatnd{}", std::env::consts::EXE_SUFFIX));
+    let mut cmd;
+    let how;
+    if hatnd.is_file() && is_current(&hatnd, &exe) {
+        cmd = Command::new(&hatnd);
+        cmd.args(["--prefix", prefix, "--log", "warn"]);
+        if let Some(m) = map {
+            cmd.arg("--map").arg(m);
+        }
+        how = hatnd.display().to_string();
+    } else {
+        cmd = Command::new(&exe);
+        cmd.args(["demo", "--serve-prefix", prefix]);
+        if let Some(m) = map {
+            cmd.arg("--map").arg(m);
+        }
+        how = if hatnd.is_file() {
+            format!(
+                "{} (daemon mode; the hatnd beside it is older)",
+                exe.display()
+            )
+        } else {
+            format!("{} (daemon mode; no hatnd beside it)", exe.display())
+        };
+    }
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .with_context(|| format!("starting {how}"))?;
+    Ok((ChildDaemon { child }, how))
+}
+
+/// Daemon mode: what hatnd does, inside this binary.
+fn serve_child(prefix: &str, map: Option<PathBuf>) -> anyhow::Result<()> {
+    // Problems only, as `hatnd --log warn` would print them.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new("warn"))
+        .with_writer(std::io::stderr)
+        .try_init();
+    let settings = Settings {
+        prefix: Some(prefix.to_owned()),
+        map,
+        ..Settings::default()
+    };
+    let loaded = service::load(ServiceConfig::resolve(settings)?)?;
+    service::run(
+        loaded,
+        RunOptions {
+            handle_signals: true,
+            stop: None,
+        },
+    )?;
+    Ok(())
+}
+
+/// The scene to replay.
+struct DemoScene {
+    /// The map file hatnd gets, when the map loads.
+    map_path: Option<PathBuf>,
+    map: Option<Map>,
+    recs: Vec<Recording>,
+    name: String,
+}
+
+/// Simulates the scene (or reads the given one).
+fn scene(args: &DemoArgs, out: &Path) -> anyhow::Result<DemoScene> {
+    if args.tracks.is_some() != args.map.is_some() {
+        bail!("--tracks and --map go together");
+    }
+    if let (Some(tracks), Some(map_path)) = (&args.tracks, &args.map) {
+        let map =
+            Map::load(map_path).with_context(|| format!("loading map {}", map_path.display()))?;
+        let recs = read_file(tracks, &ReadOptions::default())
+            .with_context(|| format!("reading {}", tracks.display()))?;
+        let name = format!("{} on {}", tracks.display(), map.name);
+        return Ok(DemoScene {
+            map_path: Some(map_path.clone()),
+            map: Some(map),
+            recs,
+            name,
+        });
+    }
+    let cfg = SimConfig {
+        scene: args.scene,
+        seed: args.seed,
+        duration_s: args.duration_s,
+        ..SimConfig::default()
+    };
+    let sim = simulate(&cfg).context("simulating the scene")?;
+    let files = sim
+        .write(out)
+        .with_context(|| format!("writing the scene under {}", out.display()))?;
+    let name = format!(
+        "{} (simulated, seed {}, {:.0} s)",
+        sim.scene_name, args.seed, args.duration_s
+    );
+    // Scoring and the picture use the map; without one the demo still runs.
+    let map = match Map::from_osm_str(&sim.scene_name, &sim.osm) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            tracing::warn!(
+                "the simulated map does not load ({e}); scoring every window, no picture"
+            );
+            None
+        }
+    };
+    let map_path = map.as_ref().map(|_| files.map.clone());
+    Ok(DemoScene {
+        map_path,
+        map,
+        recs: vec![sim.recording],
+        name,
+    })
+}
+
+fn draw(map: &Map, rec: &Recording, kept: &KeptFrame, path: &Path) -> anyhow::Result<()> {
+    let mut r = SceneRenderer::new(map, 1400)?;
+    r.draw_map()?;
+    r.draw_reference_paths(false)?;
+    r.draw_conflict_points()?;
+    let mut vehicles = Vec::new();
+    for (i, p) in rec.at_frame(kept.frame) {
+        let t = &rec.tracks[i];
+        let color = track_color(t.id);
+        let trail = t.positions(kept.frame - 10..=kept.frame);
+        r.draw_trajectory(&trail, color, TrajectoryKind::Past)?;
+        let truth = t.positions(kept.frame..=kept.frame + T_F as i64);
+        r.draw_trajectory(&truth, color, TrajectoryKind::TrueFuture)?;
+        if let Some((_, pred)) = kept.predictions.iter().find(|(id, _)| *id == t.id) {
+            let mut line = vec![p.pos];
+            line.extend_from_slice(pred);
+            r.draw_trajectory(&line, color, TrajectoryKind::Predicted)?;
+        }
+        vehicles.push(VehicleShape::observed(
+            t,
+            p,
+            color,
+            crate::render::Emphasis::Normal,
+        ));
+    }
+    r.draw_vehicles(&vehicles)?;
+    let mut key = scene_key(false, true);
+    key.push(KeyItem::new(
+        Swatch::Line {
+            color: RGBAColor(0, 0, 0, 0.9),
+            width: 2,
+        },
+        "predicted by hatnd (dot = 1 s)",
+    ));
+    // One title line leaves two for the key.
+    let title = format!(
+        "{} frame {}: {} vehicles, as hatnd predicted them",
+        map.name,
+        kept.frame,
+        vehicles.len()
+    );
+    r.draw_header(&title, &key)?;
+    r.save(path)?;
+    Ok(())
+}
+
+pub fn run(args: DemoArgs) -> anyhow::Result<()> {
+    // iceoryx2's own console log: problems only.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    if let Some(prefix) = &args.serve_prefix {
+        return serve_child(prefix, args.map.clone());
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join("hatn-demo"));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let DemoScene {
+        map_path,
+        map,
+        recs,
+        name: scene_name,
+    } = scene(&args, &out)?;
+    if recs.iter().all(|r| r.tracks.is_empty()) {
+        bail!("the scene has no vehicles");
+    }
+    let map = map.map(Arc::new);
+
+    let prefix = format!("hatn-demo-{}", std::process::id());
+    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref())?;
+    let client = Client::connect(&ClientConfig {
+        timeout: Duration::from_secs(20),
+        ..ClientConfig::new(prefix.clone())
+    });
+    let mut client = match client {
+        Ok(c) => c,
+        Err(e) => {
+            if let Some(st) = daemon.stop().filter(|s| !s.success()) {
+                bail!("hatnd exited ({st}) before serving: see its error above");
+            }
+            return Err(e).context("connecting to the demo's hatnd");
+        }
+    };
+    let (report, kept) = replay::replay(
+        &mut client,
+        map.as_deref(),
+        &recs,
+        &ReplayOptions {
+            rate: args.rate,
+            answer_timeout: Duration::from_secs(5),
+            keep_busiest: true,
+        },
+    )?;
+    // The heartbeat after the last frame may still be on its way.
+    let waited = Instant::now();
+    while client
+        .last_heartbeat()
+        .is_some_and(|h| h.ticks < report.answered)
+        && waited.elapsed() < Duration::from_secs(1)
+    {
+        client.daemon_alive();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let ticks = client.last_heartbeat().map_or(0, |h| h.ticks);
+    drop(client);
+    let stopped = daemon.stop();
+
+    let picture = match (&map, &kept) {
+        (Some(m), Some(k)) => {
+            let path = out.join("predicted-frame.png");
+            draw(m, &recs[k.recording], k, &path).context("drawing the predicted frame")?;
+            Some(path)
+        }
+        _ => None,
+    };
+    let summary = Summary {
+        scene: scene_name,
+        daemon: how,
+        vehicles: report.vehicles,
+        ticks,
+        samples: report.samples,
+        picture,
+        replay: report,
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).context("writing JSON")?
+        );
+    } else {
+        println!("hatn demo: {}", summary.scene);
+        println!("  daemon: {}", summary.daemon);
+        println!(
+            "  vehicles {}, hatnd ticks {}",
+            summary.vehicles, summary.ticks
+        );
+        println!("{}", replay::text(&summary.replay, &prefix));
+        match &summary.picture {
+            Some(p) => println!("  picture of one predicted frame: {}", p.display()),
+            None => println!("  no picture (the map did not load)"),
+        }
+    }
+    if let Some(st) = stopped
+        && !st.success()
+    {
+        bail!("hatnd did not stop cleanly ({st})");
+    }
+    if summary.replay.answered == 0 {
+        bail!("hatnd answered no frame");
+    }
+    Ok(())
+}
