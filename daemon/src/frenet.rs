@@ -7,6 +7,15 @@
 //! `P(t) + d N(t)` for exactly one t per segment near the path, found by solving a quadratic,
 //! so both directions are continuous across lanelet joins and invert each other exactly.
 //! `d` is positive to the left of the direction of travel.
+//!
+//! On the inside of a bend the normals of neighbouring vertices meet at the centre of
+//! curvature: there the frame folds (one point, two (s, d)). A segment's solution is accepted
+//! only where the frame is still one-to-one (the Jacobian of (s, d) -> (x, y) keeps its sign),
+//! and Frenet -> Cartesian bounds d on the inside of a bend to [`FOLD_FRACTION`] of the distance
+//! to that fold, so no (s, d) lands on the far side of the centre of curvature.
+//!
+//! A polyline may start at a negative arc length: reference paths are extended before their
+//! first lanelet, and s = 0 stays where the map's path begins.
 
 use glam::DVec2;
 
@@ -30,9 +39,21 @@ pub struct Polyline {
 /// Points closer than this are merged; zero-length segments have no direction.
 const MIN_SEGMENT_M: f64 = 1e-3;
 
+/// Share of the distance to the fold of the frame (about the local radius of curvature) that
+/// Frenet -> Cartesian lets |d| reach on the inside of a bend.
+pub const FOLD_FRACTION: f64 = 1e9;
+
 impl Polyline {
     /// Builds a path from at least two distinct points; consecutive duplicates are removed.
     pub fn new(raw: &[DVec2]) -> Option<Self> {
+        Self::starting_at(raw, 0.0)
+    }
+
+    /// As [`Self::new`], the first point at arc length `s0` instead of 0.
+    pub fn starting_at(raw: &[DVec2], s0: f64) -> Option<Self> {
+        if !s0.is_finite() {
+            return None;
+        }
         let mut points: Vec<DVec2> = Vec::with_capacity(raw.len());
         for &p in raw {
             if !p.is_finite() {
@@ -49,9 +70,9 @@ impl Polyline {
             return None;
         }
         let mut s = Vec::with_capacity(points.len());
-        s.push(0.0);
+        s.push(s0);
         for w in points.windows(2) {
-            let last = s.last().copied().unwrap_or(0.0);
+            let last = s.last().copied().unwrap_or(s0);
             s.push(last + w[0].distance(w[1]));
         }
         let seg_normal = |i: usize| (points[i + 1] - points[i]).normalize().perp();
@@ -87,8 +108,38 @@ impl Polyline {
         Self::new(&out)
     }
 
+    /// Points at exactly `step` metres of arc length along `raw` (the last one at its end, so
+    /// the last spacing may be shorter): even spacing keeps the discrete curvature honest.
+    pub fn even_points(raw: &[DVec2], step: f64) -> Option<Vec<DVec2>> {
+        let base = Self::new(raw)?;
+        if !(step > 0.0) {
+            return None;
+        }
+        let len = base.length();
+        let n = (len / step).floor() as usize;
+        let mut out = Vec::with_capacity(n + 2);
+        let mut i = 0;
+        for k in 0..=n {
+            let s = k as f64 * step;
+            while i + 2 < base.points.len() && base.s[i + 1] <= s {
+                i += 1;
+            }
+            let t = ((s - base.s[i]) / (base.s[i + 1] - base.s[i])).clamp(0.0, 1.0);
+            out.push(base.points[i].lerp(base.points[i + 1], t));
+        }
+        if len - n as f64 * step > 0.25 * step {
+            out.extend(base.points.last().copied());
+        }
+        Some(out)
+    }
+
     pub fn points(&self) -> &[DVec2] {
         &self.points
+    }
+
+    /// Arc length of the first point (negative for a path extended before its start).
+    pub fn start(&self) -> f64 {
+        self.s[0]
     }
 
     /// Cumulative arc length at each vertex.
@@ -96,6 +147,7 @@ impl Polyline {
         &self.s
     }
 
+    /// Arc length of the last point (the whole line's length when it starts at 0).
     pub fn length(&self) -> f64 {
         self.s.last().copied().unwrap_or(0.0)
     }
@@ -117,6 +169,21 @@ impl Polyline {
         (self.points[i + 1] - self.points[i]).normalize()
     }
 
+    /// Metres travelled per metre of arc length at `f`: about `1 - curvature * d`, exactly
+    /// the length of d(x, y)/ds of this frame. Arc length runs faster than the distance driven
+    /// on the inside of a bend and slower on the outside; 1 beyond the ends (straight).
+    pub fn scale_at(&self, f: Frenet) -> f64 {
+        if f.s < self.s[0] || f.s > self.length() {
+            return 1.0;
+        }
+        let i = self.segment_at(f.s);
+        let len = self.s[i + 1] - self.s[i];
+        let u = self.points[i + 1] - self.points[i];
+        let dn = self.normals[i + 1] - self.normals[i];
+        let d = self.bounded_d(i, ((f.s - self.s[i]) / len).clamp(0.0, 1.0), f.d);
+        ((u + dn * d).length() / len).max(1.0 - FOLD_FRACTION)
+    }
+
     /// Heading (radians, atan2 convention) of the path at arc length `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
         let t = self.tangent_at(s);
@@ -126,9 +193,9 @@ impl Polyline {
     /// Frenet -> Cartesian.
     pub fn to_cartesian(&self, f: Frenet) -> DVec2 {
         let last = self.points.len() - 1;
-        if f.s < 0.0 {
+        if f.s < self.s[0] {
             let t = (self.points[1] - self.points[0]).normalize();
-            return self.points[0] + t * f.s + t.perp() * f.d;
+            return self.points[0] + t * (f.s - self.s[0]) + t.perp() * f.d;
         }
         if f.s > self.s[last] {
             let t = (self.points[last] - self.points[last - 1]).normalize();
@@ -139,7 +206,30 @@ impl Polyline {
         let t = ((f.s - self.s[i]) / len).clamp(0.0, 1.0);
         let base = self.points[i].lerp(self.points[i + 1], t);
         let normal = self.normals[i].lerp(self.normals[i + 1], t);
-        base + normal * f.d
+        base + normal * self.bounded_d(i, t, f.d)
+    }
+
+    /// `d` limited on the inside of a bend to [`FOLD_FRACTION`] of the distance at which the
+    /// frame folds at parameter `t` of segment `i` (see the module docs).
+    fn bounded_d(&self, i: usize, t: f64, d: f64) -> f64 {
+        match self.fold_distance(i, t) {
+            Some(fold) if d * fold > 0.0 && d.abs() > FOLD_FRACTION * fold.abs() => {
+                FOLD_FRACTION * fold
+            }
+            _ => d,
+        }
+    }
+
+    /// Signed lateral offset at which the frame's Jacobian vanishes at parameter `t` of
+    /// segment `i` (the normals there meet); `None` where they do not (a straight stretch).
+    fn fold_distance(&self, i: usize, t: f64) -> Option<f64> {
+        let u = self.points[i + 1] - self.points[i];
+        let n = self.normals[i].lerp(self.normals[i + 1], t);
+        let dn = self.normals[i + 1] - self.normals[i];
+        // det(t, d) = cross(u + d dn, n) = cross(u, n) + d cross(dn, n).
+        let c0 = u.perp_dot(n);
+        let c1 = dn.perp_dot(n);
+        (c1.abs() > 1e-12).then(|| -c0 / c1)
     }
 
     /// Cartesian -> Frenet: the (s, d) with the smallest |d| over all segments.
@@ -173,7 +263,7 @@ impl Polyline {
         let a = (p - self.points[0]).dot(t0);
         if a < 0.0 && first_vertex == 0 {
             consider(Frenet {
-                s: a,
+                s: self.s[0] + a,
                 d: (p - self.points[0]).dot(t0.perp()),
             });
         }
@@ -194,9 +284,11 @@ impl Polyline {
                 .min_by(|x, y| x.1.distance_squared(p).total_cmp(&y.1.distance_squared(p)))
                 .map(|(i, q)| (i + first_vertex, *q))
                 .unwrap_or((0, self.points[0]));
+            let seg = i.min(last - 1);
+            let t = if seg == i { 0.0 } else { 1.0 };
             Frenet {
                 s: self.s[i],
-                d: (p - q).dot(self.normals[i]),
+                d: self.bounded_d(seg, t, (p - q).dot(self.normals[i])),
             }
         })
     }
@@ -236,14 +328,18 @@ impl Polyline {
         roots
             .into_iter()
             .filter(|t| t.is_finite() && *t >= -EPS && *t <= 1.0 + EPS)
-            .map(|t| {
+            .filter_map(|t| {
                 let t = t.clamp(0.0, 1.0);
                 let n = na + dn * t;
                 let off = q - u * t;
-                Frenet {
+                let d = off.dot(n) / n.length_squared();
+                // Near and beyond the fold the frame runs backwards: that solution is the
+                // mirror image of another segment's, not this point's coordinates. The same
+                // bound as Frenet -> Cartesian, so whatever is accepted round-trips.
+                (self.bounded_d(i, t, d) == d).then_some(Frenet {
                     s: self.s[i] + t * len,
-                    d: off.dot(n) / n.length_squared(),
-                }
+                    d,
+                })
             })
             .min_by(|x, y| x.d.abs().total_cmp(&y.d.abs()))
     }

@@ -239,7 +239,7 @@ fn ridge_path_recovers_constant_speed_along_a_curve() {
         };
         for current in (T_H - 1)..(t.points.len() - T_F) {
             let x = RidgePath::features(&map, &t, &route, current).unwrap();
-            let y = RidgePath::targets(&route, current).unwrap();
+            let y = RidgePath::targets(&map, &route, current).unwrap();
             trainer.add(&x, &y, i % 4 == 0);
         }
     }

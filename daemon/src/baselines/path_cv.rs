@@ -101,12 +101,21 @@ pub fn follow_path(
 ) {
     let dt = dt();
     let speed = now.vel.length();
+    let mut f = start;
     for (k, o) in out.iter_mut().enumerate() {
         let t = (k + 1) as f64 * dt;
-        let on_path = line.to_cartesian(Frenet {
-            s: start.s + speed * t,
-            d: lateral.offset(start.d, t),
-        });
+        // The vehicle covers `speed * dt` at its own offset, which is more or less arc length
+        // than on the centreline in a bend (midpoint rule, as ridge_path measures it).
+        let d = lateral.offset(start.d, t);
+        let half = Frenet {
+            s: f.s + 0.5 * speed * dt / line.scale_at(f),
+            d: 0.5 * (f.d + d),
+        };
+        f = Frenet {
+            s: f.s + speed * dt / line.scale_at(half),
+            d,
+        };
+        let on_path = line.to_cartesian(f);
         let w = (-t / CV_BLEND_TAU_S).exp();
         *o = (now.pos + now.vel * t) * w + on_path * (1.0 - w);
     }

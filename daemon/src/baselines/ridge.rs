@@ -360,9 +360,10 @@ impl RidgePath {
     ) -> Option<Vec<f64>> {
         let first = (current + 1).checked_sub(T_H)?;
         let f = route.frenet.get(first..=current)?;
+        let line = &map.path(route.path).line;
         let mut x = Vec::with_capacity(Self::FEATURES);
         for w in f.windows(2) {
-            x.push(w[1].s - w[0].s);
+            x.push(driven(line, w[0], w[1]));
         }
         for w in f.windows(2) {
             x.push(w[1].d - w[0].d);
@@ -380,11 +381,12 @@ impl RidgePath {
         Some(x)
     }
 
-    pub fn targets(route: &TrackPath, current: usize) -> Option<Vec<f64>> {
+    pub fn targets(map: &Map, route: &TrackPath, current: usize) -> Option<Vec<f64>> {
         let f = route.frenet.get(current..=current + T_F)?;
+        let line = &map.path(route.path).line;
         Some(
             f.windows(2)
-                .flat_map(|w| [w[1].s - w[0].s, w[1].d - w[0].d])
+                .flat_map(|w| [driven(line, w[0], w[1]), w[1].d - w[0].d])
                 .collect(),
         )
     }
@@ -400,11 +402,28 @@ impl RidgePath {
         let line: &Polyline = &map.path(route.path).line;
         let mut f: Frenet = route.frenet[current];
         Some(std::array::from_fn(|k| {
-            f.s += y[2 * k];
-            f.d += y[2 * k + 1];
+            // Midpoint rule: the scale at the middle of the step, as `driven` measures it.
+            let (dist, dd) = (y[2 * k], y[2 * k + 1]);
+            let half = Frenet {
+                s: f.s + 0.5 * dist / line.scale_at(f),
+                d: f.d + 0.5 * dd,
+            };
+            f.s += dist / line.scale_at(half);
+            f.d += dd;
             line.to_cartesian(f)
         }))
     }
+}
+
+/// Distance driven along the path from `a` to `b`: the increment of s scaled to the vehicle's
+/// lateral offset (at the step's midpoint), so that a steady speed is a steady increment on the
+/// inside of a bend as on the outside and on a straight.
+fn driven(line: &Polyline, a: Frenet, b: Frenet) -> f64 {
+    let mid = Frenet {
+        s: 0.5 * (a.s + b.s),
+        d: 0.5 * (a.d + b.d),
+    };
+    (b.s - a.s) * line.scale_at(mid)
 }
 
 /// Both fitted linear baselines.

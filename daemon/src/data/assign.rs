@@ -259,7 +259,8 @@ impl<'m> Assigner<'m> {
     ) -> Option<Assignment> {
         let opts = &self.opts;
         let line = &path.line;
-        let len = line.length();
+        // The mapped part: the line runs on beyond the lanelets, which is not the path's extent.
+        let len = path.length();
         let pts = &track.points;
         let first = pts.first()?;
         let mut frenet = Vec::with_capacity(pts.len());

@@ -55,7 +55,7 @@ pub fn fit_ridge(
             if let Some(route) = &routes[w.track]
                 && let (Some(x), Some(y)) = (
                     RidgePath::features(map, track, route, w.current),
-                    RidgePath::targets(route, w.current),
+                    RidgePath::targets(map, route, w.current),
                 )
             {
                 path.add(&x, &y, val);

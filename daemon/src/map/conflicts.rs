@@ -104,7 +104,14 @@ fn conflicts_between(
                     };
                     let s_a = sa[i] + t * (sa[i + 1] - sa[i]);
                     let s_b = sb[j] + u * (sb[j + 1] - sb[j]);
-                    if near_shared(s_a, &shared_a) || near_shared(s_b, &shared_b) {
+                    // Only where both paths are on the map: the straight extensions beyond
+                    // the lanelets are for prediction, no traffic rule lives there.
+                    let off_map = |s: f64, p: &ReferencePath| s < 0.0 || s > p.length();
+                    if near_shared(s_a, &shared_a)
+                        || near_shared(s_b, &shared_b)
+                        || off_map(s_a, pa)
+                        || off_map(s_b, pb)
+                    {
                         continue;
                     }
                     let position = ptsa[i].lerp(ptsa[i + 1], t);

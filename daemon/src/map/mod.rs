@@ -6,8 +6,9 @@
 mod conflicts;
 mod lanelets;
 mod osm;
-mod paths;
+pub mod paths;
 pub mod projection;
+mod smooth;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -109,6 +110,10 @@ pub struct LineString {
 }
 
 /// A chain of lanelets from an entry of the scene to an exit, with its centreline.
+///
+/// `line` is the smoothed centreline (see `map::paths`), s = 0 where the first lanelet starts;
+/// it runs on straight beyond both ends of the mapped lanelets ([`paths::EXTEND_BEFORE_M`],
+/// [`paths::EXTEND_AFTER_M`]), so s is negative before the map and above [`Self::length`] after.
 #[derive(Debug, Clone)]
 pub struct ReferencePath {
     pub id: PathId,
@@ -118,11 +123,15 @@ pub struct ReferencePath {
     pub lanelet_s: Vec<(f64, f64)>,
     /// Arc lengths of stop lines on this path (where the centreline crosses them).
     pub stop_line_s: Vec<f64>,
+    /// Largest distance of the lanelets' raw centreline from `line`, metres: how much the
+    /// smoothing moved it (most at lanelet joints with kinks).
+    pub max_offset_from_centreline_m: f64,
 }
 
 impl ReferencePath {
+    /// Arc length where the last lanelet ends (the mapped part is `[0, length]`).
     pub fn length(&self) -> f64 {
-        self.line.length()
+        self.lanelet_s.last().map_or(0.0, |l| l.1)
     }
 
     /// Position of `lanelet` in this path, if the path runs through it.

@@ -10,6 +10,7 @@ use super::osm::MapError;
 use super::{LaneletIdx, Map, ReferencePath};
 use crate::frenet::Polyline;
 
+
 /// Far more paths than any real junction has; a map that exceeds it is almost surely broken.
 const MAX_PATHS: usize = 20_000;
 
@@ -99,30 +100,28 @@ fn path_from_chain(map: &Map, id: u32, chain: Vec<LaneletIdx>) -> Result<Referen
             "reference path starting here has a degenerate centreline",
         )
     };
-    let line = Polyline::new(&smooth(&points)).ok_or_else(degenerate)?;
+    let geometry = smooth_path(&points).ok_or_else(degenerate)?;
+    let line = geometry.line;
+    let end = geometry.mapped_end;
     // Lanelet joints as arc lengths on the smoothed line, found near their raw position.
-    let scale = line.length() / s.max(1e-9);
+    let scale = end / s.max(1e-9);
     let mut starts: Vec<f64> = Vec::with_capacity(chain.len());
     for (k, &li) in chain.iter().enumerate() {
         let guess = lanelet_s[k].0 * scale;
         let joint = map.lanelets[li].centerline[0];
         let f = line.project_near(joint, guess - 3.0, guess + 3.0);
-        starts.push(if k == 0 {
-            0.0
-        } else {
-            f.s.clamp(0.0, line.length())
-        });
+        starts.push(if k == 0 { 0.0 } else { f.s.clamp(0.0, end) });
     }
     for k in 0..chain.len() {
-        let end = starts.get(k + 1).copied().unwrap_or(line.length());
-        lanelet_s[k] = (starts[k], end.max(starts[k]));
+        let next = starts.get(k + 1).copied().unwrap_or(end);
+        lanelet_s[k] = (starts[k], next.max(starts[k]));
     }
     let mut stop_line_s = Vec::new();
     for (k, &li) in chain.iter().enumerate() {
         if let Some([a, b]) = map.lanelets[li].stop_line {
             let (lo, hi) = lanelet_s[k];
             let f = line.project_near((a + b) * 0.5, lo - 5.0, hi + 5.0);
-            stop_line_s.push(f.s.clamp(0.0, line.length()));
+            stop_line_s.push(f.s.clamp(0.0, end));
         }
     }
     stop_line_s.sort_by(f64::total_cmp);
@@ -133,31 +132,79 @@ fn path_from_chain(map: &Map, id: u32, chain: Vec<LaneletIdx>) -> Result<Referen
         line,
         lanelet_s,
         stop_line_s,
+        max_offset_from_centreline_m: geometry.max_offset_m,
     })
 }
 
-/// Centreline resampling step and smoothing half-window (in samples) for reference paths.
-const SMOOTH_STEP_M: f64 = 0.5;
-const SMOOTH_HALF_WINDOW: usize = 4;
-const SMOOTH_PASSES: usize = 3;
+/// Sample spacing of reference paths, metres.
+pub const STEP_M: f64 = 0.5;
+/// Straight extension before the first lanelet (tracks start up to tens of metres before the
+/// map's edge) and after the last one: 3 s at 25 m/s (90 km/h) is 75 m, so a prediction from
+/// anywhere on the map stays on the path.
+pub const EXTEND_BEFORE_M: f64 = 40.0;
+pub const EXTEND_AFTER_M: f64 = 80.0;
+/// The heading of each end is that of the chord over its last metres (one segment's direction
+/// is as jittery as the bound nodes it came from).
+const END_HEADING_M: f64 = 4.0;
+/// Wiggles shorter than this (metres) are halved by the smoother, shorter ones removed; the
+/// bends of a junction (a quarter circle of 6 m radius is 9 m long) keep their shape.
+pub const SMOOTH_CUTOFF_M: f64 = 8.0;
 
-/// Lanelet centrelines meet at kinks; a kink's radius is below a lane's half-width, which
-/// folds the Frenet frame there (two (s, d) for one point). A short moving average (about
-/// +-2 m, ends pinned) removes the kinks and moves the line by centimetres elsewhere.
-fn smooth(raw: &[DVec2]) -> Vec<DVec2> {
-    let Some(base) = Polyline::resampled(raw, SMOOTH_STEP_M) else {
-        return raw.to_vec();
-    };
-    let mut pts = base.points().to_vec();
-    let n = pts.len();
-    for _ in 0..SMOOTH_PASSES {
-        let prev = pts.clone();
-        for (i, p) in pts.iter_mut().enumerate().take(n - 1).skip(1) {
-            // Shrink the window near the ends so they stay where the map puts them.
-            let h = SMOOTH_HALF_WINDOW.min(i).min(n - 1 - i);
-            let sum: DVec2 = prev[i - h..=i + h].iter().copied().sum();
-            *p = sum / (2 * h + 1) as f64;
-        }
+/// The smoothed line of one path and what the smoothing did.
+struct PathGeometry {
+    /// s = 0 where the first lanelet's centreline starts.
+    line: Polyline,
+    /// Arc length where the last lanelet's centreline ends (the extension starts).
+    mapped_end: f64,
+    /// Largest distance from the raw centreline to the smoothed line, metres.
+    max_offset_m: f64,
+}
+
+/// Lanelet centrelines meet at kinks and wiggle where the bounds are unevenly sampled; a kink's
+/// radius is below a lane's half-width, which folds the Frenet frame there (two (s, d) for one
+/// point). So the joined centreline is resampled at even arc length, extended straight along
+/// its end headings, smoothed with curvature continuity ([`super::smooth::whittaker`]) and
+/// resampled evenly again.
+fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
+    let even = Polyline::even_points(raw, STEP_M)?;
+    let raw_line = Polyline::new(&even)?;
+    let len = raw_line.length();
+    let chord = END_HEADING_M.min(0.5 * len);
+    let head = (raw_line.point_at(chord) - raw_line.point_at(0.0)).normalize_or_zero();
+    let tail = (raw_line.point_at(len) - raw_line.point_at(len - chord)).normalize_or_zero();
+    if head == DVec2::ZERO || tail == DVec2::ZERO {
+        return None;
     }
-    pts
+    let (first, last) = (even[0], even[even.len() - 1]);
+    let n_before = (EXTEND_BEFORE_M / STEP_M).round() as usize;
+    let n_after = (EXTEND_AFTER_M / STEP_M).round() as usize;
+    let mut all = Vec::with_capacity(even.len() + n_before + n_after);
+    all.extend((1..=n_before).rev().map(|k| first - head * (k as f64 * STEP_M)));
+    all.extend_from_slice(&even);
+    all.extend((1..=n_after).map(|k| last + tail * (k as f64 * STEP_M)));
+    let smoothed = super::smooth::whittaker(&all, super::smooth::lambda_for_cutoff(std::env::var("HATN_CUTOFF").ok().and_then(|v| v.parse().ok()).unwrap_or(SMOOTH_CUTOFF_M), STEP_M));
+    // The smoother keeps the even spacing to well below a millimetre on these curvatures, and
+    // resampling a polyline again would cut its corners by varying amounts (curvature noise).
+    let pts = smoothed;
+    let unshifted = Polyline::new(&pts)?;
+    // Put s = 0 where the map's path begins: the raw start, found near the extension's length.
+    let s_first = unshifted
+        .project_near(first, EXTEND_BEFORE_M - 10.0, EXTEND_BEFORE_M + 10.0)
+        .s;
+    let line = Polyline::starting_at(&pts, -s_first)?;
+    let mut max_offset_m = 0.0f64;
+    let mut f = line.project_near(first, -5.0, 5.0);
+    let mut prev = first;
+    for &p in &even {
+        let step = p.distance(prev);
+        f = line.project_near(p, f.s - step - 1.0, f.s + 2.0 * step + 1.0);
+        max_offset_m = max_offset_m.max(line.to_cartesian(f).distance(p).max(f.d.abs()));
+        prev = p;
+    }
+    let mapped_end = f.s;
+    Some(PathGeometry {
+        line,
+        mapped_end,
+        max_offset_m,
+    })
 }

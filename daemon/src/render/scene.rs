@@ -178,9 +178,17 @@ impl<'m> SceneRenderer<'m> {
             } else {
                 (RGBAColor(90, 120, 200, 0.45), 1)
             };
-            let pts = p.line.points();
-            draw::polyline(&area, &self.tf.to_px_all(pts), color, width)?;
-            let len = p.line.length();
+            // The mapped part of the line; its straight extensions would run off the map.
+            let len = p.length();
+            let pts: Vec<DVec2> = p
+                .line
+                .points()
+                .iter()
+                .zip(p.line.arc_lengths())
+                .filter(|&(_, &s)| (0.0..=len).contains(&s))
+                .map(|(q, _)| *q)
+                .collect();
+            draw::polyline(&area, &self.tf.to_px_all(&pts), color, width)?;
             if len > 2.0 {
                 let tip = p.line.point_at(len);
                 let dir = p.line.tangent_at(len - 0.5);

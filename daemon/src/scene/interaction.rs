@@ -100,10 +100,27 @@ impl EgoScene {
 }
 
 /// Speed along the path and heading relative to it of one observation at Frenet `f`.
+///
+/// The heading is taken modulo pi, in (-pi/2, pi/2]: vehicles follow their path forwards, and
+/// some INTERACTION tracks carry `psi_rad` flipped by pi throughout (MA 012 track 86 drives
+/// south with psi 1.5), which would otherwise read as a car turned round on its path.
 pub fn along_path(map: &Map, path: PathId, f: Frenet, vel: DVec2, yaw: f64) -> (f64, f64) {
     let line = &map.path(path).line;
     let t = line.tangent_at(f.s);
-    (vel.dot(t), wrap_angle(yaw - line.heading_at(f.s)))
+    (vel.dot(t), heading_on_path(yaw - line.heading_at(f.s)))
+}
+
+/// An angle relative to the path, folded into (-pi/2, pi/2] (see [`along_path`]).
+pub fn heading_on_path(relative: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let a = wrap_angle(relative);
+    if a > FRAC_PI_2 {
+        a - PI
+    } else if a <= -FRAC_PI_2 {
+        a + PI
+    } else {
+        a
+    }
 }
 
 /// Builds the ego's scene at its window's current time; `None` when the ego has no route.

@@ -1,0 +1,224 @@
+//! Where does ridge_path lose against ridge? A diagnostic of the reference-path geometry on
+//! real recordings (issue 9): per-path errors, error by step, the Frenet round trip along
+//! the tracks, the jitter that the path geometry adds to (s, d) along smooth tracks, and the
+//! worst samples.
+//!
+//! cargo run --release -p hatn --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use glam::DVec2;
+use hatn::baselines::{RidgePath, RidgePlain};
+use hatn::data::{ReadOptions, read_recordings, windows};
+use hatn::eval::{assign_recording, fit_ridge, future};
+use hatn::frenet::Frenet;
+use hatn::map::Map;
+use hatn::scene::TrackPath;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let sep = args
+        .iter()
+        .position(|a| a == "--")
+        .ok_or_else(|| anyhow::anyhow!("usage: MAP FIT... -- EVAL... [-- EVAL_MAP]"))?;
+    let map = Map::load(&PathBuf::from(&args[0]))?;
+    let fit: Vec<PathBuf> = args[1..sep].iter().map(PathBuf::from).collect();
+    let rest = &args[sep + 1..];
+    let (eval, eval_map) = match rest.iter().position(|a| a == "--") {
+        Some(i) => (&rest[..i], Some(Map::load(&PathBuf::from(&rest[i + 1]))?)),
+        None => (rest, None),
+    };
+    let eval: Vec<PathBuf> = eval.iter().map(PathBuf::from).collect();
+    let emap = eval_map.as_ref().unwrap_or(&map);
+    let opts = ReadOptions::default();
+    let models = fit_ridge(&map, &read_recordings(&fit, &opts)?, 1)?;
+    let recs = read_recordings(&eval, &opts)?;
+
+    let mut max_k = 0.0f64;
+    let mut max_k_path = 0;
+    for p in &emap.reference_paths {
+        let pts = p.line.arc_lengths();
+        for &s in pts {
+            let k = p.line.curvature_at(s).abs();
+            if k > max_k {
+                max_k = k;
+                max_k_path = p.id;
+            }
+        }
+    }
+    if let Ok(ids) = std::env::var("DUMP_PATHS") {
+        for id in ids.split(',').filter_map(|x| x.parse::<u32>().ok()) {
+            let p = emap.path(id);
+            print!("path {id} len {:.1} offset {:.2} k:", p.length(), p.max_offset_from_centreline_m);
+            let mut s = 0.0;
+            while s < p.length() {
+                print!(" {:.0}:{:.3}", s, p.line.curvature_at(s));
+                s += 2.0;
+            }
+            println!();
+        }
+    }
+    let max_off = emap.reference_paths.iter().map(|p| p.max_offset_from_centreline_m).fold(0.0, f64::max);
+    println!("paths {} max |curvature| {max_k:.3} 1/m on path {max_k_path}; max offset from raw centreline {max_off:.2} m", emap.reference_paths.len());
+
+    // Per path: (n, sum ridge ADE, sum ridge_path ADE).
+    let mut per_path: BTreeMap<u32, (usize, f64, f64)> = BTreeMap::new();
+    let mut by_step_plain = [0.0f64; 30];
+    let mut by_step_path = [0.0f64; 30];
+    let mut n = 0usize;
+    let mut worst: Vec<(f64, String)> = Vec::new();
+    let mut rt_max = 0.0f64;
+    let mut rt_n = 0usize;
+    let mut rt_bad: Vec<(f64, String)> = Vec::new();
+    let mut recon_max = 0.0f64;
+    // Jitter: RMS of the second difference of (s, d) minus that of the Cartesian track.
+    let (mut j_cart, mut j_fren, mut j_n) = (0.0f64, 0.0f64, 0usize);
+    let mut d_abs_max = 0.0f64;
+    let mut cv1 = [(0usize, 0.0f64, 0.0f64); 5];
+    for rec in &recs {
+        let assigned = assign_recording(emap, rec);
+        for (ti, a) in assigned.iter().enumerate() {
+            let Some((pid, fr)) = a else { continue };
+            let line = &emap.path(*pid).line;
+            let t = &rec.tracks[ti];
+            for (p, f) in t.points.iter().zip(fr) {
+                if f.d.abs() <= 5.0 {
+                    let e = line.to_cartesian(*f).distance(p.pos);
+                    rt_max = rt_max.max(e);
+                    rt_n += 1;
+                    if e > 0.01 {
+                        rt_bad.push((e, format!("{} track {} frame {} path {pid} s {:.2}/{:.1} d {:.2} k {:.3}", rec.name, t.id, p.frame, f.s, line.length(), f.d, line.curvature_at(f.s))));
+                    }
+                }
+                d_abs_max = d_abs_max.max(f.d.abs());
+            }
+            for i in 1..t.points.len().saturating_sub(1) {
+                let fc = Frenet { s: 2.0 * fr[i].s - fr[i - 1].s, d: 2.0 * fr[i].d - fr[i - 1].d };
+                let e_f = line.to_cartesian(fc).distance(t.points[i + 1].pos);
+                let e_c = (2.0 * t.points[i].pos - t.points[i - 1].pos).distance(t.points[i + 1].pos);
+                let kd = (line.curvature_at(fr[i].s) * fr[i].d).abs();
+                let b = if fr[i].d.abs() > 5.0 { 4 } else if kd > 0.3 { 3 } else if kd > 0.1 { 2 } else if kd > 0.02 { 1 } else { 0 };
+                cv1[b].0 += 1;
+                cv1[b].1 += e_c;
+                cv1[b].2 += e_f;
+                let c = t.points[i + 1].pos - 2.0 * t.points[i].pos + t.points[i - 1].pos;
+                let ds = fr[i + 1].s - 2.0 * fr[i].s + fr[i - 1].s;
+                let dd = fr[i + 1].d - 2.0 * fr[i].d + fr[i - 1].d;
+                j_cart += c.length_squared();
+                j_fren += ds * ds + dd * dd;
+                j_n += 1;
+            }
+        }
+        let routes: Vec<Option<TrackPath>> = assigned
+            .iter()
+            .map(|a| {
+                a.as_ref().map(|(path, frenet)| TrackPath {
+                    path: *path,
+                    frenet: frenet.clone().into(),
+                })
+            })
+            .collect();
+        for w in windows(rec, 10) {
+            let Some(route) = &routes[w.track] else { continue };
+            let track = &rec.tracks[w.track];
+            let Some(truth) = future(track, w) else { continue };
+            let Some(pp) = RidgePlain::predict(&models.plain.model, track, w.current) else {
+                continue;
+            };
+            let Some(pf) = RidgePath::predict(&models.path.model, emap, track, route, w.current)
+            else {
+                continue;
+            };
+            // The true future through the Frenet frame: what a perfect ridge_path would give.
+            let line = &emap.path(route.path).line;
+            let mut f: Frenet = route.frenet[w.current];
+            for k in 0..30 {
+                let g = route.frenet[w.current + k + 1];
+                f.s += g.s - route.frenet[w.current + k].s;
+                f.d += g.d - route.frenet[w.current + k].d;
+                recon_max = recon_max.max(line.to_cartesian(f).distance(truth[k]));
+            }
+            let mut a = 0.0;
+            let mut b = 0.0;
+            for k in 0..30 {
+                let ea = pp[k].distance(truth[k]);
+                let eb = pf[k].distance(truth[k]);
+                by_step_plain[k] += ea;
+                by_step_path[k] += eb;
+                a += ea / 30.0;
+                b += eb / 30.0;
+            }
+            n += 1;
+            let e = per_path.entry(route.path).or_default();
+            e.0 += 1;
+            e.1 += a;
+            e.2 += b;
+            let f0 = route.frenet[w.current];
+            worst.push((
+                b - a,
+                format!(
+                    "{} track {} frame {} path {} s {:.1}/{:.1} d {:.2} ridge {a:.2} ridge_path {b:.2}",
+                    rec.name,
+                    track.id,
+                    track.points[w.current].frame,
+                    route.path,
+                    f0.s,
+                    line.length(),
+                    f0.d
+                ),
+            ));
+        }
+    }
+    println!("samples {n}");
+    println!(
+        "frenet round trip along tracks (|d|<=5): max {rt_max:.4} m over {rt_n} points; future reconstruction max {recon_max:.4} m; max |d| {d_abs_max:.2}"
+    );
+    rt_bad.sort_by(|a, b| b.0.total_cmp(&a.0));
+    println!("round trip > 1 cm: {} points", rt_bad.len());
+    for (e, s) in rt_bad.iter().take(12) {
+        println!("  {e:.3} m {s}");
+    }
+    println!(
+        "second-difference RMS: cartesian {:.4} m, frenet {:.4} m",
+        (j_cart / j_n as f64).sqrt(),
+        (j_fren / j_n as f64).sqrt()
+    );
+    for (b, (n, c, f)) in cv1.iter().enumerate() {
+        println!("  1-step CV bucket {b} (|kd| <.02,.1,.3,>.3,|d|>5): n {n} cartesian {:.4} frenet {:.4} sum excess {:.1}", c / *n as f64, f / *n as f64, f - c);
+    }
+    print!("error by step ridge/ridge_path:");
+    for k in [0, 4, 9, 14, 19, 24, 29] {
+        print!(
+            " {}:{:.3}/{:.3}",
+            k + 1,
+            by_step_plain[k] / n as f64,
+            by_step_path[k] / n as f64
+        );
+    }
+    println!();
+    println!("per path (n, ridge ADE, ridge_path ADE, excess*n):");
+    let mut pp: Vec<_> = per_path.into_iter().collect();
+    pp.sort_by(|a, b| {
+        let ea = a.1.2 - a.1.1;
+        let eb = b.1.2 - b.1.1;
+        eb.total_cmp(&ea)
+    });
+    for (id, (c, a, b)) in pp.iter().take(15) {
+        let p = emap.path(*id);
+        println!(
+            "  path {id:3} len {:6.1} n {c:5} ridge {:.3} ridge_path {:.3} excess {:.1}",
+            p.length(),
+            a / *c as f64,
+            b / *c as f64,
+            b - a
+        );
+    }
+    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+    println!("worst samples:");
+    for (_, s) in worst.iter().take(15) {
+        println!("  {s}");
+    }
+    let _ = DVec2::ZERO;
+    Ok(())
+}

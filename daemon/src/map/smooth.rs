@@ -1,0 +1,123 @@
+//! Smoothing of evenly sampled centrelines with curvature continuity.
+//!
+//! A Whittaker-Henderson smoother (the discrete smoothing spline): the points `x` minimise
+//! `|x - y|^2 + lambda |D3 x|^2`, with `D3` the third difference. Penalising the third
+//! difference penalises the change of curvature, so the result has continuous curvature, and
+//! quadratics (straight lines, steady bends) pass through almost unchanged. The normal
+//! equations `(I + lambda D3^T D3) x = y` are banded (half-bandwidth 3), solved by a banded
+//! Cholesky in O(n); hand-written because it is twenty lines and needs no dense matrix.
+
+use glam::DVec2;
+
+/// Half-bandwidth of `D3^T D3`.
+const BAND: usize = 3;
+/// The third-difference stencil.
+const STENCIL: [f64; 4] = [-1.0, 3.0, -3.0, 1.0];
+
+/// The smoothing strength at which a wiggle of wavelength `cutoff_m` keeps half its amplitude,
+/// for points `step_m` apart (the smoother's gain at angular frequency w is
+/// `1 / (1 + lambda (2 sin(w / 2))^6)`).
+pub fn lambda_for_cutoff(cutoff_m: f64, step_m: f64) -> f64 {
+    let w = std::f64::consts::TAU * step_m / cutoff_m;
+    (2.0 * (w / 2.0).sin()).powi(-6)
+}
+
+/// Smoothed copy of `y` (see the module docs); fewer than 4 points are returned as they are.
+pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
+    let n = y.len();
+    if n <= BAND || !(lambda > 0.0) {
+        return y.to_vec();
+    }
+    // a[i][k] = A[i][i - k], the lower band of A = I + lambda D^T D.
+    let mut a = vec![[0.0f64; BAND + 1]; n];
+    for r in 0..n - BAND {
+        for (p, cp) in STENCIL.iter().enumerate() {
+            for (q, cq) in STENCIL.iter().enumerate().take(p + 1) {
+                a[r + p][p - q] += lambda * cp * cq;
+            }
+        }
+    }
+    for row in a.iter_mut() {
+        row[0] += 1.0;
+    }
+    // In-place banded Cholesky: a becomes L (A is positive definite: I plus a Gram matrix).
+    for i in 0..n {
+        for k in (0..=BAND.min(i)).rev() {
+            let j = i - k;
+            let mut sum = a[i][k];
+            for m in (j.saturating_sub(BAND)).max(i.saturating_sub(BAND))..j {
+                sum -= a[i][i - m] * a[j][j - m];
+            }
+            a[i][k] = if k == 0 { sum.max(1e-300).sqrt() } else { sum / a[j][0] };
+        }
+    }
+    let mut x = y.to_vec();
+    for i in 0..n {
+        let mut v = x[i];
+        for k in 1..=BAND.min(i) {
+            v -= x[i - k] * a[i][k];
+        }
+        x[i] = v / a[i][0];
+    }
+    for i in (0..n).rev() {
+        let mut v = x[i];
+        for k in 1..=BAND.min(n - 1 - i) {
+            v -= x[i + k] * a[i + k][k];
+        }
+        x[i] = v / a[i][0];
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keeps_parabolas_and_removes_wiggles() {
+        let pts: Vec<DVec2> = (0..200)
+            .map(|i| {
+                let x = i as f64 * 0.5;
+                DVec2::new(x, 0.01 * x * x)
+            })
+            .collect();
+        let out = whittaker(&pts, 1000.0);
+        for (a, b) in pts.iter().zip(&out) {
+            assert!(a.distance(*b) < 1e-6, "{a} -> {b}");
+        }
+        // A 2 m wiggle (4 samples per period) of 10 cm on a line: nearly gone.
+        let wiggly: Vec<DVec2> = (0..200)
+            .map(|i| DVec2::new(i as f64 * 0.5, 0.1 * (i as f64 * std::f64::consts::FRAC_PI_2).sin()))
+            .collect();
+        let out = whittaker(&wiggly, 1000.0);
+        for p in &out[20..180] {
+            assert!(p.y.abs() < 1e-3, "{p}");
+        }
+    }
+
+    #[test]
+    fn matches_a_dense_solve() {
+        let y: Vec<DVec2> = (0..9)
+            .map(|i| DVec2::new(i as f64, ((i * 7) % 5) as f64))
+            .collect();
+        let lambda = 3.0;
+        let x = whittaker(&y, lambda);
+        // Residual of (I + lambda D^T D) x = y, computed densely.
+        let n = y.len();
+        let mut dx = vec![DVec2::ZERO; n - 3];
+        for r in 0..n - 3 {
+            for (p, c) in STENCIL.iter().enumerate() {
+                dx[r] += x[r + p] * *c;
+            }
+        }
+        let mut ax = x.clone();
+        for r in 0..n - 3 {
+            for (p, c) in STENCIL.iter().enumerate() {
+                ax[r + p] += dx[r] * (*c * lambda);
+            }
+        }
+        for (a, b) in ax.iter().zip(&y) {
+            assert!(a.distance(*b) < 1e-9, "{a} vs {b}");
+        }
+    }
+}
