@@ -50,7 +50,11 @@ fn main() -> anyhow::Result<()> {
     if let Ok(ids) = std::env::var("DUMP_PATHS") {
         for id in ids.split(',').filter_map(|x| x.parse::<u32>().ok()) {
             let p = emap.path(id);
-            print!("path {id} len {:.1} offset {:.2} k:", p.length(), p.max_offset_from_centreline_m);
+            print!(
+                "path {id} len {:.1} offset {:.2} k:",
+                p.length(),
+                p.max_offset_from_centreline_m
+            );
             let mut s = 0.0;
             while s < p.length() {
                 print!(" {:.0}:{:.3}", s, p.line.curvature_at(s));
@@ -59,8 +63,27 @@ fn main() -> anyhow::Result<()> {
             println!();
         }
     }
-    let max_off = emap.reference_paths.iter().map(|p| p.max_offset_from_centreline_m).fold(0.0, f64::max);
-    println!("paths {} max |curvature| {max_k:.3} 1/m on path {max_k_path}; max offset from raw centreline {max_off:.2} m", emap.reference_paths.len());
+    let max_off = emap
+        .reference_paths
+        .iter()
+        .map(|p| p.max_offset_from_centreline_m)
+        .fold(0.0, f64::max);
+    let mut offs: Vec<(f64, u32)> = emap
+        .reference_paths
+        .iter()
+        .map(|p| (p.max_offset_from_centreline_m, p.id))
+        .collect();
+    offs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    println!(
+        "offsets: {:?}",
+        offs.iter()
+            .map(|(o, i)| format!("{i}:{o:.2}"))
+            .collect::<Vec<_>>()
+    );
+    println!(
+        "paths {} max |curvature| {max_k:.3} 1/m on path {max_k_path}; max offset from raw centreline {max_off:.2} m",
+        emap.reference_paths.len()
+    );
 
     // Per path: (n, sum ridge ADE, sum ridge_path ADE).
     let mut per_path: BTreeMap<u32, (usize, f64, f64)> = BTreeMap::new();
@@ -88,17 +111,43 @@ fn main() -> anyhow::Result<()> {
                     rt_max = rt_max.max(e);
                     rt_n += 1;
                     if e > 0.01 {
-                        rt_bad.push((e, format!("{} track {} frame {} path {pid} s {:.2}/{:.1} d {:.2} k {:.3}", rec.name, t.id, p.frame, f.s, line.length(), f.d, line.curvature_at(f.s))));
+                        rt_bad.push((
+                            e,
+                            format!(
+                                "{} track {} frame {} path {pid} s {:.2}/{:.1} d {:.2} k {:.3}",
+                                rec.name,
+                                t.id,
+                                p.frame,
+                                f.s,
+                                line.length(),
+                                f.d,
+                                line.curvature_at(f.s)
+                            ),
+                        ));
                     }
                 }
                 d_abs_max = d_abs_max.max(f.d.abs());
             }
             for i in 1..t.points.len().saturating_sub(1) {
-                let fc = Frenet { s: 2.0 * fr[i].s - fr[i - 1].s, d: 2.0 * fr[i].d - fr[i - 1].d };
+                let fc = Frenet {
+                    s: 2.0 * fr[i].s - fr[i - 1].s,
+                    d: 2.0 * fr[i].d - fr[i - 1].d,
+                };
                 let e_f = line.to_cartesian(fc).distance(t.points[i + 1].pos);
-                let e_c = (2.0 * t.points[i].pos - t.points[i - 1].pos).distance(t.points[i + 1].pos);
+                let e_c =
+                    (2.0 * t.points[i].pos - t.points[i - 1].pos).distance(t.points[i + 1].pos);
                 let kd = (line.curvature_at(fr[i].s) * fr[i].d).abs();
-                let b = if fr[i].d.abs() > 5.0 { 4 } else if kd > 0.3 { 3 } else if kd > 0.1 { 2 } else if kd > 0.02 { 1 } else { 0 };
+                let b = if fr[i].d.abs() > 5.0 {
+                    4
+                } else if kd > 0.3 {
+                    3
+                } else if kd > 0.1 {
+                    2
+                } else if kd > 0.02 {
+                    1
+                } else {
+                    0
+                };
                 cv1[b].0 += 1;
                 cv1[b].1 += e_c;
                 cv1[b].2 += e_f;
@@ -120,9 +169,13 @@ fn main() -> anyhow::Result<()> {
             })
             .collect();
         for w in windows(rec, 10) {
-            let Some(route) = &routes[w.track] else { continue };
+            let Some(route) = &routes[w.track] else {
+                continue;
+            };
             let track = &rec.tracks[w.track];
-            let Some(truth) = future(track, w) else { continue };
+            let Some(truth) = future(track, w) else {
+                continue;
+            };
             let Some(pp) = RidgePlain::predict(&models.plain.model, track, w.current) else {
                 continue;
             };
@@ -185,7 +238,12 @@ fn main() -> anyhow::Result<()> {
         (j_fren / j_n as f64).sqrt()
     );
     for (b, (n, c, f)) in cv1.iter().enumerate() {
-        println!("  1-step CV bucket {b} (|kd| <.02,.1,.3,>.3,|d|>5): n {n} cartesian {:.4} frenet {:.4} sum excess {:.1}", c / *n as f64, f / *n as f64, f - c);
+        println!(
+            "  1-step CV bucket {b} (|kd| <.02,.1,.3,>.3,|d|>5): n {n} cartesian {:.4} frenet {:.4} sum excess {:.1}",
+            c / *n as f64,
+            f / *n as f64,
+            f - c
+        );
     }
     print!("error by step ridge/ridge_path:");
     for k in [0, 4, 9, 14, 19, 24, 29] {

@@ -41,7 +41,7 @@ const MIN_SEGMENT_M: f64 = 1e-3;
 
 /// Share of the distance to the fold of the frame (about the local radius of curvature) that
 /// Frenet -> Cartesian lets |d| reach on the inside of a bend.
-pub const FOLD_FRACTION: f64 = 1e9;
+pub const FOLD_FRACTION: f64 = 0.9;
 
 impl Polyline {
     /// Builds a path from at least two distinct points; consecutive duplicates are removed.

@@ -10,7 +10,6 @@ use super::osm::MapError;
 use super::{LaneletIdx, Map, ReferencePath};
 use crate::frenet::Polyline;
 
-
 /// Far more paths than any real junction has; a map that exceeds it is almost surely broken.
 const MAX_PATHS: usize = 20_000;
 
@@ -146,9 +145,12 @@ pub const EXTEND_AFTER_M: f64 = 80.0;
 /// The heading of each end is that of the chord over its last metres (one segment's direction
 /// is as jittery as the bound nodes it came from).
 const END_HEADING_M: f64 = 4.0;
-/// Wiggles shorter than this (metres) are halved by the smoother, shorter ones removed; the
-/// bends of a junction (a quarter circle of 6 m radius is 9 m long) keep their shape.
-pub const SMOOTH_CUTOFF_M: f64 = 8.0;
+/// Wiggles of this wavelength (metres) keep half their amplitude, shorter ones less. Chosen
+/// with ridge_path against ridge on MA 008-011 fitted on 000-007 (issue 9; ADE 3 s 0.617,
+/// 0.584, 0.568 at 25, 40, 60 m; ridge 0.610): 8 m leaves the 10 m wiggles of unevenly sampled
+/// bounds and folds the frame at kinks; 40 m rounds kinked lanelet joints by up to 1.3-2.5 m
+/// (about what drivers cut), 60 m by 3-4 m, which is another lane. Steady bends (the roundabout's circle) pass unchanged at any of these.
+pub const SMOOTH_CUTOFF_M: f64 = 40.0;
 
 /// The smoothed line of one path and what the smoothing did.
 struct PathGeometry {
@@ -179,10 +181,17 @@ fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
     let n_before = (EXTEND_BEFORE_M / STEP_M).round() as usize;
     let n_after = (EXTEND_AFTER_M / STEP_M).round() as usize;
     let mut all = Vec::with_capacity(even.len() + n_before + n_after);
-    all.extend((1..=n_before).rev().map(|k| first - head * (k as f64 * STEP_M)));
+    all.extend(
+        (1..=n_before)
+            .rev()
+            .map(|k| first - head * (k as f64 * STEP_M)),
+    );
     all.extend_from_slice(&even);
     all.extend((1..=n_after).map(|k| last + tail * (k as f64 * STEP_M)));
-    let smoothed = super::smooth::whittaker(&all, super::smooth::lambda_for_cutoff(std::env::var("HATN_CUTOFF").ok().and_then(|v| v.parse().ok()).unwrap_or(SMOOTH_CUTOFF_M), STEP_M));
+    let smoothed = super::smooth::whittaker(
+        &all,
+        super::smooth::lambda_for_cutoff(SMOOTH_CUTOFF_M, STEP_M),
+    );
     // The smoother keeps the even spacing to well below a millimetre on these curvatures, and
     // resampling a polyline again would cut its corners by varying amounts (curvature noise).
     let pts = smoothed;

@@ -48,7 +48,11 @@ pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
             for m in (j.saturating_sub(BAND)).max(i.saturating_sub(BAND))..j {
                 sum -= a[i][i - m] * a[j][j - m];
             }
-            a[i][k] = if k == 0 { sum.max(1e-300).sqrt() } else { sum / a[j][0] };
+            a[i][k] = if k == 0 {
+                sum.max(1e-300).sqrt()
+            } else {
+                sum / a[j][0]
+            };
         }
     }
     let mut x = y.to_vec();
@@ -87,7 +91,12 @@ mod tests {
         }
         // A 2 m wiggle (4 samples per period) of 10 cm on a line: nearly gone.
         let wiggly: Vec<DVec2> = (0..200)
-            .map(|i| DVec2::new(i as f64 * 0.5, 0.1 * (i as f64 * std::f64::consts::FRAC_PI_2).sin()))
+            .map(|i| {
+                DVec2::new(
+                    i as f64 * 0.5,
+                    0.1 * (i as f64 * std::f64::consts::FRAC_PI_2).sin(),
+                )
+            })
             .collect();
         let out = whittaker(&wiggly, 1000.0);
         for p in &out[20..180] {
