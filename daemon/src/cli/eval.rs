@@ -17,6 +17,10 @@ pub struct EvalArgs {
     /// Lanelet2 map (.osm) of the recordings.
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
+    /// INTERACTION maps, whose recordings are in that frame).
+    #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
+    pub origin: Option<crate::map::Origin>,
     /// Track files, or directories of them (their *.csv files, in name order).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,
@@ -55,8 +59,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         // No learned model format exists yet; say so instead of silently scoring nothing.
         anyhow::bail!("no model at {}", dir.display());
     }
-    let map =
-        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(&args.map, args.origin.unwrap_or_default())
+        .with_context(|| format!("loading map {}", args.map.display()))?;
     let recordings =
         read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
 

@@ -19,6 +19,10 @@ pub struct InspectArgs {
     /// Lanelet2 map (.osm).
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
+    /// INTERACTION maps, whose recordings are in that frame).
+    #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
+    pub origin: Option<crate::map::Origin>,
     /// INTERACTION track files, or directories of them (their *.csv, in name order).
     #[arg(long, required = true, num_args = 1..)]
     pub tracks: Vec<PathBuf>,
@@ -84,12 +88,24 @@ struct Report {
     max_accel_vector_mps2: f64,
     vehicles_per_path: Vec<usize>,
     paths_without_vehicles: Vec<u32>,
+    /// Lat/lon (degrees) of the map frame's origin.
+    origin_lat_lon: (f64, f64),
+    /// Largest |curvature| over all reference paths, 1/m.
+    path_max_curvature_1pm: f64,
+    /// Largest distance of a lanelet centreline from its smoothed reference path, metres.
+    path_max_offset_from_centreline_m: f64,
+    /// Largest Cartesian -> Frenet -> Cartesian error over every observed position of an
+    /// assigned vehicle within `ROUNDTRIP_WITHIN_M` of its path, metres ...
+    frenet_track_roundtrip_max_m: f64,
+    /// ... and how many positions that was.
+    frenet_track_roundtrip_points: usize,
     per_recording: Vec<RecordingReport>,
     first_collisions: Vec<Overlap>,
 }
 
 pub fn run(args: InspectArgs) -> anyhow::Result<()> {
-    let map = Map::load(&args.map).context("loading the map")?;
+    let map =
+        Map::load_with(&args.map, args.origin.unwrap_or_default()).context("loading the map")?;
     let recs = read_recordings(&args.tracks, &ReadOptions::default()).context("reading tracks")?;
     let report = inspect(&map, &recs, args.stride);
     if args.json {
@@ -107,6 +123,7 @@ fn inspect(map: &Map, recs: &[crate::data::Recording], stride: usize) -> Report 
     let (mut vehicles, mut assigned, mut frames, mut windows_total) = (0, 0, 0, 0);
     let (mut sum_abs_d, mut sum_heading, mut assigned_frames) = (0.0, 0.0, 0usize);
     let (mut max_accel, mut max_vec_accel, mut steps, mut harsh) = (0.0f64, 0.0f64, 0usize, 0usize);
+    let (mut roundtrip_max, mut roundtrip_points) = (0.0f64, 0usize);
     let mut collisions_total = 0;
     let mut pairs = std::collections::BTreeSet::new();
     let mut first_collisions = Vec::new();
@@ -125,6 +142,14 @@ fn inspect(map: &Map, recs: &[crate::data::Recording], stride: usize) -> Report 
             max_vec_accel = vector_accels(track).fold(max_vec_accel, f64::max);
             match assigner.assign(track) {
                 Some(a) => {
+                    let line = &map.path(a.path).line;
+                    for (p, f) in track.points.iter().zip(&a.frenet) {
+                        if f.d.abs() <= ROUNDTRIP_WITHIN_M {
+                            roundtrip_max =
+                                roundtrip_max.max(line.to_cartesian(*f).distance(p.pos));
+                            roundtrip_points += 1;
+                        }
+                    }
                     rec_assigned += 1;
                     vehicles_per_path[a.path as usize] += 1;
                     sum_abs_d += a.frenet.iter().map(|f| f.d.abs()).sum::<f64>();
@@ -186,10 +211,31 @@ fn inspect(map: &Map, recs: &[crate::data::Recording], stride: usize) -> Report 
             .filter(|&p| vehicles_per_path[p as usize] == 0)
             .collect(),
         vehicles_per_path,
+        origin_lat_lon: map.origin,
+        path_max_curvature_1pm: map
+            .reference_paths
+            .iter()
+            .flat_map(|p| {
+                p.line
+                    .arc_lengths()
+                    .iter()
+                    .map(|&s| p.line.curvature_at(s).abs())
+            })
+            .fold(0.0, f64::max),
+        path_max_offset_from_centreline_m: map
+            .reference_paths
+            .iter()
+            .map(|p| p.max_offset_from_centreline_m)
+            .fold(0.0, f64::max),
+        frenet_track_roundtrip_max_m: roundtrip_max,
+        frenet_track_roundtrip_points: roundtrip_points,
         per_recording,
         first_collisions,
     }
 }
+
+/// Positions this close to their path (|d|, metres) count for the Frenet round trip.
+const ROUNDTRIP_WITHIN_M: f64 = 5.0;
 
 fn print_text(r: &Report) {
     println!(
@@ -217,6 +263,13 @@ fn print_text(r: &Report) {
         r.max_abs_accel_mps2,
         100.0 * r.accel_above_4_fraction,
         r.max_accel_vector_mps2
+    );
+    println!(
+        "reference paths: max |curvature| {:.3} 1/m, smoothed up to {:.2} m off the lanelet centrelines; Frenet round trip of {} track positions within {ROUNDTRIP_WITHIN_M} m of their path: max {:.2e} m",
+        r.path_max_curvature_1pm,
+        r.path_max_offset_from_centreline_m,
+        r.frenet_track_roundtrip_points,
+        r.frenet_track_roundtrip_max_m
     );
     if !r.paths_without_vehicles.is_empty() {
         println!("paths with no vehicle: {:?}", r.paths_without_vehicles);
@@ -299,6 +352,8 @@ mod tests {
             "windows",
             "collisions",
             "max_abs_accel_mps2",
+            "path_max_curvature_1pm",
+            "frenet_track_roundtrip_max_m",
         ] {
             assert!(json.get(key).is_some(), "missing {key}");
         }
@@ -313,6 +368,7 @@ mod tests {
             tracks: vec![dir.path().to_path_buf()],
             json: true,
             stride: 10,
+            origin: None,
         })
         .unwrap_err();
         let msg = format!("{err:#}");
@@ -328,6 +384,7 @@ mod tests {
             tracks: vec![dir.path().to_path_buf()],
             json: true,
             stride: 10,
+            origin: None,
         })
         .unwrap_err();
         let msg = format!("{err:#}");

@@ -22,6 +22,10 @@ pub struct RenderArgs {
     /// Lanelet2 map (.osm).
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
+    /// INTERACTION maps, whose recordings are in that frame).
+    #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
+    pub origin: Option<crate::map::Origin>,
     /// INTERACTION recording (.csv).
     #[arg(long)]
     pub tracks: PathBuf,
@@ -57,7 +61,8 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     if !(200..=20_000).contains(&args.width) {
         bail!("--width must be 200..=20000 px, got {}", args.width);
     }
-    let map = Map::load(&args.map).with_context(|| "loading the map")?;
+    let map = Map::load_with(&args.map, args.origin.unwrap_or_default())
+        .with_context(|| "loading the map")?;
     let rec = read_recording(&args.tracks, &ReadOptions::default())
         .with_context(|| "reading the recording")?;
     let (first, last) = (rec.first_frame(), rec.last_frame());

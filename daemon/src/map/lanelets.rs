@@ -165,6 +165,7 @@ pub fn build(name: &str, doc: &OsmDoc) -> Result<Map, MapError> {
         lanelet_by_osm_id,
         min,
         max,
+        origin: doc.origin,
     })
 }
 

@@ -18,7 +18,7 @@ use glam::DVec2;
 use crate::frenet::Polyline;
 
 pub use conflicts::{ConflictKind, ConflictPoint};
-pub use osm::MapError;
+pub use osm::{MapError, Origin};
 
 /// Index of a lanelet in [`Map::lanelets`].
 pub type LaneletIdx = usize;
@@ -173,11 +173,19 @@ pub struct Map {
     /// Bounding box of everything drawn.
     pub min: DVec2,
     pub max: DVec2,
+    /// Lat/lon (degrees) of the local frame's origin (see [`Origin`]).
+    pub origin: (f64, f64),
 }
 
 impl Map {
-    /// Reads and routes a Lanelet2 OSM file, projected as the INTERACTION tools do.
+    /// Reads and routes a Lanelet2 OSM file, the origin taken from the map ([`Origin::Auto`]:
+    /// lat/lon (0, 0) for INTERACTION maps, as their tools project them).
     pub fn load(path: &Path) -> Result<Self, MapError> {
+        Self::load_with(path, Origin::Auto)
+    }
+
+    /// [`Self::load`] with the projection origin given.
+    pub fn load_with(path: &Path, origin: Origin) -> Result<Self, MapError> {
         let text = std::fs::read_to_string(path).map_err(|e| MapError::Io {
             path: path.display().to_string(),
             source: e,
@@ -186,13 +194,19 @@ impl Map {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "map".to_owned());
-        Self::from_osm_str(&name, &text).map_err(|e| e.in_file(path))
+        Self::from_osm_str_with(&name, &text, origin).map_err(|e| e.in_file(path))
     }
 
     /// Parses and routes a Lanelet2 OSM document.
     pub fn from_osm_str(name: &str, text: &str) -> Result<Self, MapError> {
-        let doc = osm::parse(text)?;
+        Self::from_osm_str_with(name, text, Origin::Auto)
+    }
+
+    /// [`Self::from_osm_str`] with the projection origin given.
+    pub fn from_osm_str_with(name: &str, text: &str, origin: Origin) -> Result<Self, MapError> {
+        let doc = osm::parse_with(text, origin)?;
         let mut map = lanelets::build(name, &doc)?;
+        map.origin = doc.origin;
         map.reference_paths = paths::build(&map)?;
         map.paths_by_lanelet = vec![Vec::new(); map.lanelets.len()];
         for p in &map.reference_paths {

@@ -66,6 +66,8 @@ pub struct Relation {
 #[derive(Debug, Clone, Default)]
 pub struct OsmDoc {
     pub nodes: HashMap<i64, DVec2>,
+    /// The projection origin used, lat/lon degrees.
+    pub origin: (f64, f64),
     pub ways: HashMap<i64, Way>,
     pub relations: HashMap<i64, Relation>,
     /// Ids in file order, so results do not depend on hash order.
@@ -73,8 +75,88 @@ pub struct OsmDoc {
     pub relation_order: Vec<i64>,
 }
 
-/// Parses OSM XML and projects every node to the local frame.
-pub fn parse(text: &str) -> Result<OsmDoc, MapError> {
+/// Where the local frame of a map has its origin.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Origin {
+    /// From the map (see [`resolve_origin`]).
+    #[default]
+    Auto,
+    /// This lat/lon, degrees (as Lanelet2's `UtmProjector(Origin({lat, lon}))`).
+    LatLon(f64, f64),
+}
+
+/// Nodes within this many degrees of lat/lon (0, 0) mark the INTERACTION convention: the maps
+/// are drawn in metres around (0, 0) and their recordings are in that frame (no real road lies
+/// within 100 km of (0, 0), in the Gulf of Guinea).
+const NULL_ISLAND_DEG: f64 = 1.0;
+
+/// The origin for [`Origin::Auto`]: the map's own, if it names one (a `<geoReference>` element
+/// with `+lat_0=... +lon_0=...`, or `origin_lat` / `origin_lon` attributes or tags on the root);
+/// else lat/lon (0, 0) when every node lies near it (INTERACTION, and the maps this project
+/// simulates, whose tracks are in that frame); else the centre of the nodes' bounding box, so
+/// a city's map lands near (0, 0) metres and wire coordinates stay small.
+pub fn resolve_origin(root: &roxmltree::Node, latlon: &[(f64, f64)]) -> (f64, f64) {
+    if let Some(o) = declared_origin(root) {
+        return o;
+    }
+    let far = latlon
+        .iter()
+        .any(|&(la, lo)| la.abs() > NULL_ISLAND_DEG || lo.abs() > NULL_ISLAND_DEG);
+    if !far {
+        return (0.0, 0.0);
+    }
+    let (mut lo, mut hi) = (
+        (f64::INFINITY, f64::INFINITY),
+        (f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for &(la, ln) in latlon {
+        lo = (lo.0.min(la), lo.1.min(ln));
+        hi = (hi.0.max(la), hi.1.max(ln));
+    }
+    (0.5 * (lo.0 + hi.0), 0.5 * (lo.1 + hi.1))
+}
+
+fn declared_origin(root: &roxmltree::Node) -> Option<(f64, f64)> {
+    let num = |v: Option<&str>| {
+        v.and_then(|v| v.trim().parse::<f64>().ok())
+            .filter(|v| v.is_finite())
+    };
+    if let (Some(la), Some(lo)) = (
+        num(root.attribute("origin_lat")),
+        num(root.attribute("origin_lon")),
+    ) {
+        return Some((la, lo));
+    }
+    for el in root.children().filter(|n| n.is_element()) {
+        if el.has_tag_name("geoReference") {
+            let text: String = el
+                .attribute("v")
+                .map(str::to_owned)
+                .or_else(|| el.text().map(str::to_owned))
+                .unwrap_or_default();
+            let param = |key: &str| {
+                text.split_whitespace()
+                    .find_map(|t| t.strip_prefix(key))
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .filter(|v| v.is_finite())
+            };
+            if let (Some(la), Some(lo)) = (param("+lat_0="), param("+lon_0=")) {
+                return Some((la, lo));
+            }
+        }
+    }
+    let tags = tags_of(root);
+    match (
+        num(tags.get("origin_lat").map(String::as_str)),
+        num(tags.get("origin_lon").map(String::as_str)),
+    ) {
+        (Some(la), Some(lo)) => Some((la, lo)),
+        _ => None,
+    }
+}
+
+/// Parses OSM XML and projects every node to the local frame with origin `origin`.
+pub fn parse_with(text: &str, origin: Origin) -> Result<OsmDoc, MapError> {
     let xml = roxmltree::Document::parse(text).map_err(|e| MapError::Xml(e.to_string()))?;
     let root = xml.root_element();
     if root.tag_name().name() != "osm" {
@@ -83,16 +165,37 @@ pub fn parse(text: &str) -> Result<OsmDoc, MapError> {
             root.tag_name().name()
         )));
     }
-    let projector = Projector::default();
-    let mut doc = OsmDoc::default();
+    let mut raw_nodes: Vec<(i64, f64, f64)> = Vec::new();
+    for el in root.children().filter(|n| n.has_tag_name("node")) {
+        let id = id_of(&el, "node")?;
+        let lat = float_attr(&el, "lat", "node", id)?;
+        let lon = float_attr(&el, "lon", "node", id)?;
+        if lat.abs() > 90.0 || lon.abs() > 180.0 {
+            return Err(MapError::element(
+                format!("node {id}"),
+                format!("lat/lon ({lat}, {lon}) is not on the earth"),
+            ));
+        }
+        raw_nodes.push((id, lat, lon));
+    }
+    let origin = match origin {
+        Origin::LatLon(lat, lon) => (lat, lon),
+        Origin::Auto => {
+            let ll: Vec<(f64, f64)> = raw_nodes.iter().map(|&(_, la, lo)| (la, lo)).collect();
+            resolve_origin(&root, &ll)
+        }
+    };
+    let projector = Projector::with_origin(origin.0, origin.1);
+    let mut doc = OsmDoc {
+        origin,
+        ..OsmDoc::default()
+    };
+    for &(id, lat, lon) in &raw_nodes {
+        doc.nodes.insert(id, projector.forward(lat, lon));
+    }
     for el in root.children().filter(|n| n.is_element()) {
         match el.tag_name().name() {
-            "node" => {
-                let id = id_of(&el, "node")?;
-                let lat = float_attr(&el, "lat", "node", id)?;
-                let lon = float_attr(&el, "lon", "node", id)?;
-                doc.nodes.insert(id, projector.forward(lat, lon));
-            }
+            "node" => {}
             "way" => {
                 let id = id_of(&el, "way")?;
                 let mut nodes = Vec::new();
