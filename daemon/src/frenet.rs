@@ -336,7 +336,9 @@ impl Polyline {
                 // Near and beyond the fold the frame runs backwards: that solution is the
                 // mirror image of another segment's, not this point's coordinates. The same
                 // bound as Frenet -> Cartesian, so whatever is accepted round-trips.
-                (self.bounded_d(i, t, d) == d).then_some(Frenet {
+                // (A point that Frenet -> Cartesian put exactly on the bound may come back a
+                // rounding error beyond it.)
+                ((self.bounded_d(i, t, d) - d).abs() <= 1e-9 * (1.0 + d.abs())).then_some(Frenet {
                     s: self.s[i] + t * len,
                     d,
                 })
@@ -420,6 +422,57 @@ mod tests {
     }
 
     #[test]
+    fn a_track_near_a_tight_curve_projects_continuously() {
+        // A 90 degree bend of radius 4 m between two straights, sampled at 0.5 m; a track
+        // 3 m inside the bend (close to the centre of curvature) and one 3 m outside.
+        let mut raw: Vec<DVec2> = (0..=20)
+            .map(|i| DVec2::new(-10.0 + 0.5 * i as f64, 0.0))
+            .collect();
+        for k in 1..=12 {
+            let a = std::f64::consts::FRAC_PI_2 * k as f64 / 12.0;
+            raw.push(DVec2::new(4.0 * a.sin(), 4.0 - 4.0 * a.cos()));
+        }
+        raw.extend((1..=20).map(|i| DVec2::new(4.0, 4.0 + 0.5 * i as f64)));
+        let p = Polyline::new(&raw).unwrap();
+        for d in [3.0, -3.0] {
+            let mut prev: Option<Frenet> = None;
+            let mut s = 1.0;
+            while s < p.length() - 1.0 {
+                let q = p.to_cartesian(Frenet { s, d });
+                let f = match prev {
+                    None => p.project(q),
+                    Some(g) => p.project_near(q, g.s - 2.0, g.s + 2.0),
+                };
+                if let Some(g) = prev {
+                    assert!(
+                        f.s >= g.s - 1e-9 && f.s - g.s < 1.0,
+                        "d {d}: s {} after {}",
+                        f.s,
+                        g.s
+                    );
+                    assert!((f.d - g.d).abs() < 0.3, "d {d}: jumped {} -> {}", g.d, f.d);
+                }
+                // Every point has one (s, d), and it maps back to the point.
+                assert!(p.to_cartesian(f).distance(q) < 1e-6, "d {d} at s {s}");
+                assert!(f.d.abs() <= d.abs() + 1e-9);
+                prev = Some(f);
+                s += 0.25;
+            }
+        }
+    }
+
+    #[test]
+    fn starting_at_a_negative_arc_length() {
+        let p =
+            Polyline::starting_at(&[DVec2::new(0.0, 0.0), DVec2::new(10.0, 0.0)], -4.0).unwrap();
+        assert_eq!((p.start(), p.length()), (-4.0, 6.0));
+        assert!(p.point_at(0.0).distance(DVec2::new(4.0, 0.0)) < 1e-12);
+        let f = p.project(DVec2::new(-1.0, 1.0));
+        assert!((f.s + 5.0).abs() < 1e-12 && (f.d - 1.0).abs() < 1e-12);
+        assert!(p.to_cartesian(f).distance(DVec2::new(-1.0, 1.0)) < 1e-12);
+    }
+
+    #[test]
     fn rejects_degenerate_input() {
         assert!(Polyline::new(&[DVec2::ZERO, DVec2::ZERO]).is_none());
         assert!(Polyline::new(&[DVec2::ZERO, DVec2::new(f64::NAN, 0.0)]).is_none());
@@ -440,7 +493,13 @@ mod tests {
             let back = p.project(xy);
             prop_assert!(p.to_cartesian(back).distance(xy) < 1e-6);
             prop_assert!((back.s - f.s).abs() < 1e-6, "s {} vs {}", back.s, f.s);
-            prop_assert!((back.d - f.d).abs() < 1e-6);
+            // Exact, except where d lies beyond the fold bound on the inside of a coarse
+            // polyline's kink: there Frenet -> Cartesian bounded it towards the centreline.
+            prop_assert!(
+                (back.d - f.d).abs() < 1e-6
+                    || (back.d * f.d > 0.0 && back.d.abs() < f.d.abs() && f.d * radius > 0.0),
+                "d {} vs {}", back.d, f.d
+            );
         }
 
         #[test]

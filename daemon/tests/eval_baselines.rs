@@ -84,6 +84,7 @@ fn map_with(paths: Vec<Polyline>) -> Map {
                 line,
                 lanelet_s: Vec::new(),
                 stop_line_s: Vec::new(),
+                max_offset_from_centreline_m: 0.0,
             })
             .collect(),
         conflict_points: Vec::new(),
@@ -92,6 +93,7 @@ fn map_with(paths: Vec<Polyline>) -> Map {
         lanelet_by_osm_id: HashMap::new(),
         min: DVec2::splat(-200.0),
         max: DVec2::splat(200.0),
+        origin: (0.0, 0.0),
     }
 }
 

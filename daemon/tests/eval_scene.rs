@@ -27,6 +27,7 @@ fn path(id: PathId, pts: &[DVec2], stop_line_s: Vec<f64>) -> ReferencePath {
         line: Polyline::resampled(pts, 1.0).unwrap(),
         lanelet_s: Vec::new(),
         stop_line_s,
+        max_offset_from_centreline_m: 0.0,
     }
 }
 
@@ -74,6 +75,7 @@ fn hand_map(reference_paths: Vec<ReferencePath>, conflict_points: Vec<ConflictPo
         lanelet_by_osm_id: HashMap::new(),
         min: DVec2::splat(-100.0),
         max: DVec2::splat(100.0),
+        origin: (0.0, 0.0),
     }
 }
 

@@ -370,19 +370,20 @@ mod path_cv {
         let m = &p.modes()[0];
         assert_eq!(m.route_id, turn);
         // Every point hands over from constant velocity to the arc 0.4 m off its centreline,
-        // advancing at the speed of the last displacement, with weight exp(-t / tau) on CV.
+        // covering the last displacement's speed at that offset (arc length runs a little
+        // faster there, on the inside of the bend), with weight exp(-t / tau) on CV.
         let (a, b) = (at(11)[0], at(12)[0]);
         let vel = v((b.x - a.x) as f64 / 0.1, (b.y - a.y) as f64 / 0.1);
         let now = v(b.x as f64, b.y as f64);
         let measured = vel.length();
         let s_now = line.project(now).s;
         let tau = crate::baselines::path_cv::CV_BLEND_TAU_S;
+        let mut s = s_now;
         for (k, q) in m.points.iter().enumerate() {
             let t = (k + 1) as f64 * 0.1;
-            let on_arc = line.to_cartesian(Frenet {
-                s: s_now + measured * t,
-                d: 0.4,
-            });
+            let half = s + 0.05 * measured / line.scale_at(Frenet { s, d: 0.4 });
+            s += 0.1 * measured / line.scale_at(Frenet { s: half, d: 0.4 });
+            let on_arc = line.to_cartesian(Frenet { s, d: 0.4 });
             let w = (-t / tau).exp();
             let expect = (now + vel * t) * w + on_arc * (1.0 - w);
             let got = v(q[0] as f64, q[1] as f64);

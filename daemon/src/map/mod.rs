@@ -129,9 +129,10 @@ pub struct ReferencePath {
 }
 
 impl ReferencePath {
-    /// Arc length where the last lanelet ends (the mapped part is `[0, length]`).
+    /// Arc length where the last lanelet ends (the mapped part is `[0, length]`); the whole
+    /// line for a path built by hand without lanelets.
     pub fn length(&self) -> f64 {
-        self.lanelet_s.last().map_or(0.0, |l| l.1)
+        self.lanelet_s.last().map_or(self.line.length(), |l| l.1)
     }
 
     /// Position of `lanelet` in this path, if the path runs through it.

@@ -142,9 +142,9 @@ pub const STEP_M: f64 = 0.5;
 /// anywhere on the map stays on the path.
 pub const EXTEND_BEFORE_M: f64 = 40.0;
 pub const EXTEND_AFTER_M: f64 = 80.0;
-/// The heading of each end is that of the chord over its last metres (one segment's direction
-/// is as jittery as the bound nodes it came from).
-const END_HEADING_M: f64 = 4.0;
+/// The heading of each end is fitted to its last metres (one segment's direction is as jittery
+/// as the bound nodes it came from, and the extension carries a heading error far).
+const END_HEADING_M: f64 = 10.0;
 /// Wiggles of this wavelength (metres) keep half their amplitude, shorter ones less. Chosen
 /// with ridge_path against ridge on MA 008-011 fitted on 000-007 (issue 9; ADE 3 s 0.617,
 /// 0.584, 0.568 at 25, 40, 60 m; ridge 0.610): 8 m leaves the 10 m wiggles of unevenly sampled
@@ -171,9 +171,9 @@ fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
     let even = Polyline::even_points(raw, STEP_M)?;
     let raw_line = Polyline::new(&even)?;
     let len = raw_line.length();
-    let chord = END_HEADING_M.min(0.5 * len);
-    let head = (raw_line.point_at(chord) - raw_line.point_at(0.0)).normalize_or_zero();
-    let tail = (raw_line.point_at(len) - raw_line.point_at(len - chord)).normalize_or_zero();
+    let span = END_HEADING_M.min(0.5 * len);
+    let head = end_direction(&raw_line, 0.0, span);
+    let tail = end_direction(&raw_line, len - span, len);
     if head == DVec2::ZERO || tail == DVec2::ZERO {
         return None;
     }
@@ -216,4 +216,25 @@ fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
         mapped_end,
         max_offset_m,
     })
+}
+
+/// Direction of travel over `[s0, s1]` of `line`: the principal axis of its points there (a
+/// least-squares line, robust to jitter), oriented from `s0` to `s1`.
+fn end_direction(line: &Polyline, s0: f64, s1: f64) -> DVec2 {
+    let n = 20;
+    let pts: Vec<DVec2> = (0..=n)
+        .map(|k| line.point_at(s0 + (s1 - s0) * k as f64 / n as f64))
+        .collect();
+    let mean = pts.iter().copied().sum::<DVec2>() / pts.len() as f64;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in &pts {
+        let q = *p - mean;
+        sxx += q.x * q.x;
+        sxy += q.x * q.y;
+        syy += q.y * q.y;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let axis = DVec2::from_angle(angle);
+    let chord = pts[n] - pts[0];
+    if axis.dot(chord) < 0.0 { -axis } else { axis }
 }

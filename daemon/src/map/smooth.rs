@@ -28,6 +28,22 @@ pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
     if n <= BAND || !(lambda > 0.0) {
         return y.to_vec();
     }
+    // The smoother reproduces sequences linear in the index exactly, so smoothing only the
+    // residual from the chord gives the same result; with map coordinates around 1 km and
+    // lambda near 1e7, solving for the raw points would lose millimetres to rounding.
+    let (first, last) = (y[0], y[n - 1]);
+    let chord = |i: usize| first.lerp(last, i as f64 / (n - 1) as f64);
+    let residual: Vec<DVec2> = y.iter().enumerate().map(|(i, p)| *p - chord(i)).collect();
+    let mut x = solve(&residual, lambda);
+    for (i, p) in x.iter_mut().enumerate() {
+        *p += chord(i);
+    }
+    x
+}
+
+/// Solves `(I + lambda D3^T D3) x = y`.
+fn solve(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
+    let n = y.len();
     // a[i][k] = A[i][i - k], the lower band of A = I + lambda D^T D.
     let mut a = vec![[0.0f64; BAND + 1]; n];
     for r in 0..n - BAND {

@@ -191,3 +191,181 @@ fn containment_agrees_with_the_polygon() {
         assert!(l.contains(l.centerline[l.centerline.len() / 2]));
     }
 }
+
+/// One lanelet bending 90 degrees left on a radius of 25 m, bounds sampled unevenly (every
+/// 0.7 to 4 m, left and right differently) and jittered by up to 8 cm, between 30 m straights.
+fn jittered_bend() -> Osm {
+    let mut o = Osm::new();
+    let centre = |t: f64| -> (DVec2, DVec2) {
+        // t in metres along the centreline: straight, arc, straight; returns (point, left normal).
+        let r = 25.0;
+        let arc = std::f64::consts::FRAC_PI_2 * r;
+        if t < 30.0 {
+            (DVec2::new(1000.0 + t, 1000.0), DVec2::Y)
+        } else if t < 30.0 + arc {
+            let a = (t - 30.0) / r;
+            let c = DVec2::new(1030.0, 1000.0 + r);
+            (
+                c + DVec2::new(a.sin(), -a.cos()) * r,
+                DVec2::new(-a.sin(), a.cos()),
+            )
+        } else {
+            (
+                DVec2::new(1030.0 + r, 1000.0 + r + (t - 30.0 - arc)),
+                DVec2::NEG_X,
+            )
+        }
+    };
+    let total = 60.0 + std::f64::consts::FRAC_PI_2 * 25.0;
+    let mut state = 7u64;
+    let mut rand = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut bound = |side: f64, o: &mut Osm| {
+        let mut ids = Vec::new();
+        let mut t = 0.0;
+        loop {
+            let (p, n) = centre(t);
+            let jitter = DVec2::new(rand() - 0.5, rand() - 0.5) * 0.16;
+            let q = p + n * (1.75 * side) + jitter;
+            ids.push(o.node(q.x, q.y));
+            if t >= total {
+                break;
+            }
+            t = (t + 0.7 + 3.3 * rand()).min(total);
+        }
+        o.way(&ids)
+    };
+    let left = bound(1.0, &mut o);
+    let right = bound(-1.0, &mut o);
+    o.lanelets.push((30000, left, right));
+    o
+}
+
+#[test]
+fn a_lanelet_with_jittered_bounds_gives_a_smooth_path() {
+    let map = Map::from_osm_str("bend", &jittered_bend().text()).unwrap();
+    assert_eq!(map.reference_paths.len(), 1);
+    let p = map.path(0);
+    // The raw centreline zig-zags by centimetres over metres (curvature of several 1/m at its
+    // vertices); the path's curvature stays near the bend's 1/25 m and changes gradually.
+    let line = &p.line;
+    let mut prev: Option<f64> = None;
+    let mut s = line.start();
+    while s < line.length() {
+        let k = line.curvature_at(s);
+        assert!(k.abs() < 0.06, "curvature {k} at s = {s}");
+        if let Some(q) = prev {
+            assert!(
+                (k - q).abs() < 0.01,
+                "curvature jumps {q} -> {k} at s = {s}"
+            );
+        }
+        prev = Some(k);
+        s += 0.5;
+    }
+    assert!(
+        p.max_offset_from_centreline_m < 0.5,
+        "{}",
+        p.max_offset_from_centreline_m
+    );
+    // Still the bend: heading turns from east to north, the path is the lane's length.
+    assert!(line.tangent_at(1.0).x > 0.99 && line.tangent_at(p.length() - 1.0).y > 0.99);
+    let expect = 60.0 + std::f64::consts::FRAC_PI_2 * 25.0;
+    assert!(
+        (p.length() - expect).abs() < 1.0,
+        "{} vs {expect}",
+        p.length()
+    );
+}
+
+#[test]
+fn travelling_past_the_last_lanelet_stays_on_the_extended_path() {
+    let map = Map::from_osm_str("bend", &jittered_bend().text()).unwrap();
+    let p = map.path(0);
+    let line = &p.line;
+    assert!(line.length() >= p.length() + super::paths::EXTEND_AFTER_M - 1.0);
+    assert!(line.start() <= -super::paths::EXTEND_BEFORE_M + 1.0);
+    // A car 0.5 m right of the centreline at 20 m/s from 10 m before the exit, straight on
+    // north: 3 s later it is 50 m past the map's end, still beside the line (the extension's
+    // heading is fitted to jittered bounds), every point with one (s, d) that maps back.
+    let end = line.point_at(p.length());
+    let mut prev = line.project_near(end + DVec2::new(0.5, -10.0), p.length() - 15.0, p.length());
+    for k in 1..=30 {
+        let q = end + DVec2::new(0.5, -10.0 + 2.0 * k as f64);
+        let f = line.project_near(q, prev.s - 3.0, prev.s + 3.0);
+        assert!((f.d + 0.5).abs() < 0.25, "step {k}: d = {}", f.d);
+        assert!(
+            f.s > prev.s && f.s <= line.length(),
+            "step {k}: s = {}",
+            f.s
+        );
+        assert!(line.to_cartesian(f).distance(q) < 1e-6);
+        prev = f;
+    }
+    // Nothing but this path: no conflicts found on the extension.
+    assert!(map.conflict_points.is_empty());
+}
+
+#[test]
+fn the_origin_comes_from_the_map_or_the_caller() {
+    use super::Origin;
+    // INTERACTION-style: nodes near lat/lon (0, 0) keep the (0, 0) origin and their metres.
+    let map = Map::from_osm_str("x", &crossing().text()).unwrap();
+    assert_eq!(map.origin, (0.0, 0.0));
+    assert!(
+        (map.min - DVec2::new(960.0, 960.0)).length() < 0.01,
+        "{}",
+        map.min
+    );
+    // The same roads in Munich, projected with an origin there: the loader finds an origin
+    // in the map's middle, so coordinates stay local (and f32 keeps centimetres).
+    let munich = Projector::with_origin(48.137, 11.575);
+    let text = crossing().text();
+    let re_projected = reproject(&text, &Projector::default(), &munich);
+    let far = Map::from_osm_str("m", &re_projected).unwrap();
+    assert!((far.origin.0 - 48.137).abs() < 0.02 && (far.origin.1 - 11.575).abs() < 0.02);
+    assert!(
+        far.min.length() < 100.0 && far.max.length() < 100.0,
+        "{} {}",
+        far.min,
+        far.max
+    );
+    assert_eq!(far.reference_paths.len(), 2);
+    // The crossing is 40 m into both roads, wherever the frame's origin is.
+    let c = far.conflict_points[0];
+    assert!((c.s_a - 40.0).abs() < 0.05 && (c.s_b - 40.0).abs() < 0.05);
+    // An explicit origin wins; one given in the map (a geoReference) too.
+    let given = Map::from_osm_str_with("m", &re_projected, Origin::LatLon(48.137, 11.575)).unwrap();
+    assert_eq!(given.origin, (48.137, 11.575));
+    assert!((given.min - map.min).length() < 0.05, "{}", given.min);
+    let tagged = re_projected.replace(
+        "<osm version=\"0.6\">",
+        "<osm version=\"0.6\"><geoReference v=\"+proj=tmerc +lat_0=48.137 +lon_0=11.575\"/>",
+    );
+    let declared = Map::from_osm_str("m", &tagged).unwrap();
+    assert_eq!(declared.origin, (48.137, 11.575));
+}
+
+/// `text` with every node's lat/lon moved from projector `from`'s frame to `to`'s.
+fn reproject(text: &str, from: &Projector, to: &Projector) -> String {
+    text.lines()
+        .map(|line| {
+            let (Some(a), Some(b)) = (line.find("lat=\""), line.find("lon=\"")) else {
+                return line.to_owned();
+            };
+            let num = |from_idx: usize| -> f64 {
+                let rest = &line[from_idx + 5..];
+                rest[..rest.find('"').unwrap()].parse().unwrap()
+            };
+            let xy = from.forward(num(a), num(b));
+            let (lat, lon) = to.inverse(xy);
+            let id_end = line.find(" lat=").unwrap();
+            format!("{} lat=\"{lat:.11}\" lon=\"{lon:.11}\"/>", &line[..id_end])
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
