@@ -5,6 +5,9 @@
 //!
 //! cargo run --release -p hatn --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
 
+// A throw-away diagnostic: it walks several parallel arrays by index.
+#![allow(clippy::needless_range_loop)]
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 

@@ -112,7 +112,7 @@ impl Polyline {
     /// the last spacing may be shorter): even spacing keeps the discrete curvature honest.
     pub fn even_points(raw: &[DVec2], step: f64) -> Option<Vec<DVec2>> {
         let base = Self::new(raw)?;
-        if !(step > 0.0) {
+        if step.is_nan() || step <= 0.0 {
             return None;
         }
         let len = base.length();

@@ -25,7 +25,7 @@ pub fn lambda_for_cutoff(cutoff_m: f64, step_m: f64) -> f64 {
 /// Smoothed copy of `y` (see the module docs); fewer than 4 points are returned as they are.
 pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
     let n = y.len();
-    if n <= BAND || !(lambda > 0.0) {
+    if n <= BAND || lambda.is_nan() || lambda <= 0.0 {
         return y.to_vec();
     }
     // The smoother reproduces sequences linear in the index exactly, so smoothing only the
