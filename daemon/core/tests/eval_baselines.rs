@@ -84,6 +84,7 @@ fn map_with(paths: Vec<Polyline>) -> Map {
                 line,
                 lanelet_s: Vec::new(),
                 stop_line_s: Vec::new(),
+                max_offset_from_centreline_m: 0.0,
             })
             .collect(),
         conflict_points: Vec::new(),
@@ -92,6 +93,7 @@ fn map_with(paths: Vec<Polyline>) -> Map {
         lanelet_by_osm_id: HashMap::new(),
         min: DVec2::splat(-200.0),
         max: DVec2::splat(200.0),
+        origin: (0.0, 0.0),
     }
 }
 
@@ -239,7 +241,7 @@ fn ridge_path_recovers_constant_speed_along_a_curve() {
         };
         for current in (T_H - 1)..(t.points.len() - T_F) {
             let x = RidgePath::features(&map, &t, &route, current).unwrap();
-            let y = RidgePath::targets(&route, current).unwrap();
+            let y = RidgePath::targets(&map, &route, current).unwrap();
             trainer.add(&x, &y, i % 4 == 0);
         }
     }
