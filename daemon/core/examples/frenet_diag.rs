@@ -3,21 +3,21 @@
 //! the tracks, the jitter that the path geometry adds to (s, d) along smooth tracks, and the
 //! worst samples.
 //!
-//! cargo run --release -p hatn --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
+//! cargo run --release -p hatn-core --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
 
-// A throw-away diagnostic: it walks several parallel arrays by index.
+// A diagnostic that walks several parallel arrays by index.
 #![allow(clippy::needless_range_loop)]
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use glam::DVec2;
-use hatn::baselines::{RidgePath, RidgePlain};
-use hatn::data::{ReadOptions, read_recordings, windows};
-use hatn::eval::{assign_recording, fit_ridge, future};
-use hatn::frenet::Frenet;
-use hatn::map::Map;
-use hatn::scene::TrackPath;
+use hatn_core::baselines::{RidgePath, RidgePlain};
+use hatn_core::data::{ReadOptions, read_recordings, windows};
+use hatn_core::eval::{assign_recording, fit_ridge, future};
+use hatn_core::frenet::Frenet;
+use hatn_core::map::Map;
+use hatn_core::scene::TrackPath;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -20,7 +20,7 @@ pub struct EvalArgs {
     /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
-    pub origin: Option<crate::map::Origin>,
+    pub origin: Option<hatn_core::map::Origin>,
     /// Track files, or directories of them (their *.csv files, in name order).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,

@@ -22,7 +22,7 @@ pub struct InspectArgs {
     /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
-    pub origin: Option<crate::map::Origin>,
+    pub origin: Option<hatn_core::map::Origin>,
     /// INTERACTION track files, or directories of them (their *.csv, in name order).
     #[arg(long, required = true, num_args = 1..)]
     pub tracks: Vec<PathBuf>,

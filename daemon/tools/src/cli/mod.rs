@@ -37,7 +37,7 @@ pub enum Command {
 }
 
 /// `--origin LAT,LON` (degrees): the projection origin of a map, instead of the map's own.
-pub fn parse_origin(v: &str) -> Result<crate::map::Origin, String> {
+pub fn parse_origin(v: &str) -> Result<hatn_core::map::Origin, String> {
     let (lat, lon) = v
         .split_once(',')
         .ok_or_else(|| format!("expected LAT,LON in degrees, got {v:?}"))?;
@@ -51,7 +51,7 @@ pub fn parse_origin(v: &str) -> Result<crate::map::Origin, String> {
         }
         Ok(n)
     };
-    Ok(crate::map::Origin::LatLon(
+    Ok(hatn_core::map::Origin::LatLon(
         num(lat, "latitude", 90.0)?,
         num(lon, "longitude", 180.0)?,
     ))

@@ -25,7 +25,7 @@ pub struct RenderArgs {
     /// Projection origin LAT,LON in degrees (default: the map's own; lat/lon (0, 0) for
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
-    pub origin: Option<crate::map::Origin>,
+    pub origin: Option<hatn_core::map::Origin>,
     /// INTERACTION recording (.csv).
     #[arg(long)]
     pub tracks: PathBuf,
