@@ -1,19 +1,14 @@
 //! Checks on the real INTERACTION maps, when the development data is present beside the
-//! project (`../shared/data/interaction`); skipped otherwise, so a bare clone still passes.
+//! project (`../shared/data/interaction`); each map absent prints a SKIP line, so a bare clone
+//! still passes and says so.
 
-use std::path::PathBuf;
+mod common;
 
 use hatn_core::frenet::Frenet;
 use hatn_core::map::Map;
 
 fn real_map(name: &str) -> Option<Map> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/interaction/maps")
-        .join(name);
-    if !path.exists() {
-        eprintln!("skipped: {} not present", path.display());
-        return None;
-    }
+    let path = common::interaction("real_maps", &format!("maps/{name}"))?;
     Some(Map::load(&path).expect("the real map loads"))
 }
 
@@ -41,7 +36,7 @@ fn real_maps_load_with_paths_conflicts_and_stop_lines() {
         ("DR_USA_Intersection_MA.osm", 15),
         ("DR_USA_Roundabout_SR.osm", 12),
     ] {
-        let Some(map) = real_map(name) else { return };
+        let Some(map) = real_map(name) else { continue };
         assert!(map.reference_paths.len() >= min_paths, "{name}");
         assert!(!map.conflict_points.is_empty(), "{name}");
         assert!(

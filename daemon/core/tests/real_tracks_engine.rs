@@ -3,20 +3,20 @@
 //! a single track (the motion check judges positions, and real cars never teleport). Skipped,
 //! with a line saying so, when the data is absent.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 
 use hatn_core::data::{ReadOptions, read_file};
 use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig};
 use hatn_types::{LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
 
 fn recordings(scene: &str) -> Option<Vec<PathBuf>> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/interaction/recorded_trackfiles")
-        .join(scene);
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        eprintln!("skipped: {} not present", dir.display());
-        return None;
-    };
+    let dir = common::interaction(
+        "real_traffic_never_restarts_a_track",
+        &format!("recorded_trackfiles/{scene}"),
+    )?;
+    let entries = std::fs::read_dir(&dir).expect("listing the recordings");
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "csv"))
