@@ -1,17 +1,14 @@
-//! The projection the INTERACTION tools use: UTM (WGS84) in the zone of the origin, with the
-//! origin's easting/northing subtracted. The origin is lat/lon (0, 0), zone 31 (central
-//! meridian 3° E). A spherical flat-earth conversion is metres off on these maps.
+//! The projection the INTERACTION tools use: UTM (WGS84, the `utm` crate's transverse
+//! Mercator) in the zone of the origin, with the origin's easting/northing subtracted. For the
+//! INTERACTION maps the origin is lat/lon (0, 0), zone 31 (central meridian 3° E). A spherical
+//! flat-earth conversion is metres off on these maps.
 
 use glam::DVec2;
-
-const A: f64 = 6_378_137.0;
-const F: f64 = 1.0 / 298.257_223_563;
-const K0: f64 = 0.9996;
 
 /// A UTM projector with a local origin.
 #[derive(Debug, Clone, Copy)]
 pub struct Projector {
-    lon0: f64,
+    zone: u8,
     origin: DVec2,
 }
 
@@ -25,10 +22,11 @@ impl Default for Projector {
 impl Projector {
     /// Origin (degrees); the UTM zone is the origin's.
     pub fn with_origin(lat0_deg: f64, lon0_deg: f64) -> Self {
-        let zone = (((lon0_deg + 180.0) / 6.0).floor() as i32).clamp(0, 59) + 1;
-        let lon0 = (-183.0 + 6.0 * zone as f64).to_radians();
+        // The standard zone, with the Norway and Svalbard exceptions, as Lanelet2's projector.
+        let zone =
+            utm::lat_lon_to_zone_number(lat0_deg, lon0_deg.clamp(-180.0, 179.999_999)).clamp(1, 60);
         let mut p = Self {
-            lon0,
+            zone,
             origin: DVec2::ZERO,
         };
         p.origin = p.utm(lat0_deg, lon0_deg);
@@ -66,7 +64,7 @@ impl Projector {
 
     fn origin_lon_guess(&self) -> f64 {
         // Longitude whose easting equals the origin's, at the equator: good enough to start.
-        let mut lon = self.lon0.to_degrees();
+        let mut lon = self.zone as f64 * 6.0 - 183.0;
         for _ in 0..20 {
             let e = self.utm(0.0, lon).x - self.origin.x;
             lon -= e / 111_319.49;
@@ -74,35 +72,16 @@ impl Projector {
         lon
     }
 
-    /// Transverse Mercator (Snyder 1987, eq. 8-9 to 8-15), easting/northing without false offsets.
+    /// Easting/northing in the projector's zone, without UTM's false easting and northing.
     fn utm(&self, lat_deg: f64, lon_deg: f64) -> DVec2 {
-        let e2 = F * (2.0 - F);
-        let ep2 = e2 / (1.0 - e2);
-        let phi = lat_deg.to_radians();
-        let lam = lon_deg.to_radians();
-        let (s, c) = phi.sin_cos();
-        let n = A / (1.0 - e2 * s * s).sqrt();
-        let t = (s / c).powi(2);
-        let cc = ep2 * c * c;
-        let a = (lam - self.lon0) * c;
-        let e4 = e2 * e2;
-        let e6 = e4 * e2;
-        let m = A
-            * ((1.0 - e2 / 4.0 - 3.0 * e4 / 64.0 - 5.0 * e6 / 256.0) * phi
-                - (3.0 * e2 / 8.0 + 3.0 * e4 / 32.0 + 45.0 * e6 / 1024.0) * (2.0 * phi).sin()
-                + (15.0 * e4 / 256.0 + 45.0 * e6 / 1024.0) * (4.0 * phi).sin()
-                - (35.0 * e6 / 3072.0) * (6.0 * phi).sin());
-        let x = K0
-            * n
-            * (a + (1.0 - t + cc) * a.powi(3) / 6.0
-                + (5.0 - 18.0 * t + t * t + 72.0 * cc - 58.0 * ep2) * a.powi(5) / 120.0);
-        let y = K0
-            * (m + n
-                * (s / c)
-                * (a * a / 2.0
-                    + (5.0 - t + 9.0 * cc + 4.0 * cc * cc) * a.powi(4) / 24.0
-                    + (61.0 - 58.0 * t + t * t + 600.0 * cc - 330.0 * ep2) * a.powi(6) / 720.0));
-        DVec2::new(x, y)
+        let (northing, easting, _convergence) = utm::to_utm_wgs84(lat_deg, lon_deg, self.zone);
+        // The crate adds the southern false northing from the point's own latitude (at 0 too).
+        let false_northing = if lat_deg.to_radians() > 0.0 {
+            0.0
+        } else {
+            10_000_000.0
+        };
+        DVec2::new(easting - 500_000.0, northing - false_northing)
     }
 }
 
@@ -112,7 +91,7 @@ mod tests {
 
     #[test]
     fn matches_the_interaction_tools_on_ma() {
-        // DESIGN.md: MA's first node lands at UTM-local (949.27, 1049.56).
+        // The INTERACTION tools put MA's first node at UTM-local (949.27, 1049.56).
         let p = Projector::default().forward(0.00948266565, 0.00851909633);
         assert!((p.x - 949.27).abs() < 0.01, "x = {}", p.x);
         assert!((p.y - 1049.56).abs() < 0.01, "y = {}", p.y);
@@ -130,6 +109,20 @@ mod tests {
             let (lat, lon) = pr.inverse(DVec2::new(x, y));
             let back = pr.forward(lat, lon);
             assert!(back.distance(DVec2::new(x, y)) < 1e-6, "{back:?}");
+        }
+    }
+
+    #[test]
+    fn other_zones_and_the_equator_round_trip_continuously() {
+        // Sydney (zone 56, south), Munich (32), and points just south of the equator.
+        for (lat0, lon0) in [(-33.87, 151.21), (48.137, 11.575), (0.0, 0.0)] {
+            let pr = Projector::with_origin(lat0, lon0);
+            for (dlat, dlon) in [(0.0, 0.0), (0.001, 0.002), (-0.004, 0.003), (0.01, -0.01)] {
+                let p = pr.forward(lat0 + dlat, lon0 + dlon);
+                assert!(p.length() < 2_000.0, "{lat0},{lon0}: {p:?}");
+                let (lat, lon) = pr.inverse(p);
+                assert!((lat - lat0 - dlat).abs() < 1e-9 && (lon - lon0 - dlon).abs() < 1e-9);
+            }
         }
     }
 }
