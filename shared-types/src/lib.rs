@@ -24,6 +24,9 @@ pub const T_H: usize = 10;
 pub const T_F: usize = 30;
 /// Sampling period of perception and of predicted points, seconds.
 pub const DT_S: f32 = 0.1;
+/// [`DT_S`] as f64 for computing: 0.1f32 widened is 0.1000000015, which would put a 3 s
+/// prediction micrometres off.
+pub const DT_S_F64: f64 = 0.1;
 /// Most agents one snapshot or one frame carries.
 pub const MAX_AGENTS: usize = 128;
 /// Most predicted modes (one per plausible reference path) per agent.
@@ -363,6 +366,7 @@ const _: () = {
     assert!(size_of::<PredictionFrame>() == 72 + MAX_AGENTS * size_of::<AgentPrediction>());
     assert!(size_of::<Heartbeat>() == 88);
     assert!(MAX_AGENTS >= 128);
+    assert!(DT_S_F64 as f32 == DT_S);
 };
 
 /// The wire contract for other languages: the generated C header and Python mirror.

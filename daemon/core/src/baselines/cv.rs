@@ -1,8 +1,9 @@
 //! Constant velocity in Cartesian coordinates, from the current recorded velocity.
 
 use glam::DVec2;
+use hatn_types::DT_S_F64;
 
-use super::{Trajectory, dt};
+use super::Trajectory;
 use crate::data::{Track, TrackPoint};
 use crate::scene::motion::velocity;
 
@@ -19,7 +20,7 @@ pub fn constant_velocity(now: &TrackPoint) -> Trajectory {
 }
 
 fn extrapolate(pos: DVec2, vel: DVec2) -> Trajectory {
-    std::array::from_fn(|k| pos + vel * ((k + 1) as f64 * dt()))
+    std::array::from_fn(|k| pos + vel * ((k + 1) as f64 * DT_S_F64))
 }
 
 #[cfg(test)]

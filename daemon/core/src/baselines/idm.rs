@@ -15,9 +15,9 @@
 //!   (a standing obstacle until the ego has stopped at it: speed below 0.5 m/s within 5 m of it,
 //!   in the history or during the rollout, as an all-way-stop FSM does).
 
-use hatn_types::T_H;
+use hatn_types::{DT_S_F64, T_H};
 
-use super::{Trajectory, dt};
+use super::Trajectory;
 use crate::data::Recording;
 use crate::frenet::Frenet;
 use crate::map::Map;
@@ -146,7 +146,7 @@ fn rollout(
     let (mut s, mut v) = (f_now.s, speed.max(0.0));
     let mut out = [now.pos; hatn_types::T_F];
     for (k, slot) in out.iter_mut().enumerate() {
-        let t = k as f64 * dt();
+        let t = k as f64 * DT_S_F64;
         let mut acc = p.accel(
             v,
             v0_at(s),
@@ -165,8 +165,8 @@ fn rollout(
         {
             acc = acc.min(p.accel(v, v0_at(s), Some(obstacle)));
         }
-        let v_next = (v + acc * dt()).max(0.0);
-        s += 0.5 * (v + v_next) * dt();
+        let v_next = (v + acc * DT_S_F64).max(0.0);
+        s += 0.5 * (v + v_next) * DT_S_F64;
         v = v_next;
         *slot = path.line.to_cartesian(Frenet { s, d: f_now.d });
     }

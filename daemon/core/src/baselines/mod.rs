@@ -24,8 +24,3 @@ pub use ridge::{RidgeFit, RidgeModels, RidgePath, RidgePlain};
 /// T_F predicted positions, one per future step.
 pub type Trajectory = [DVec2; T_F];
 
-/// Sampling period, seconds, as f64: `DT_S` is f32, and 0.1f32 widened is 0.1000000015,
-/// which would put a 3 s prediction micrometres off; the period is a whole number of ms.
-pub fn dt() -> f64 {
-    (f64::from(hatn_types::DT_S) * 1000.0).round() / 1000.0
-}

@@ -7,9 +7,9 @@
 //! current Frenet (s, d), with the lateral offset handled by [`Lateral`].
 
 use glam::DVec2;
-use hatn_types::{MAX_MODES, T_F};
+use hatn_types::{DT_S_F64, MAX_MODES, T_F};
 
-use super::{Trajectory, dt};
+use super::Trajectory;
 use crate::frenet::{Frenet, Polyline};
 use crate::map::Map;
 use crate::scene::routes::{RouteCandidate, RouteInference, RouteObs, route_modes};
@@ -40,7 +40,7 @@ impl Lateral {
 /// Distance the vehicle covers over the horizon at `speed`, metres: how far ahead two paths
 /// must agree to give the same trajectory.
 pub fn horizon_m(speed: f64) -> f64 {
-    speed * T_F as f64 * dt()
+    speed * T_F as f64 * DT_S_F64
 }
 
 /// The route modes of one vehicle: at most [`MAX_MODES`], most probable first, probabilities
@@ -99,7 +99,7 @@ pub fn follow_path(
     lateral: Lateral,
     out: &mut Trajectory,
 ) {
-    let dt = dt();
+    let dt = DT_S_F64;
     let speed = now.vel.length();
     let mut f = start;
     for (k, o) in out.iter_mut().enumerate() {

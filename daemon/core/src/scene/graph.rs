@@ -404,8 +404,8 @@ pub fn arrival(track: &Track, frenet: &[Frenet], target: f64) -> (f64, bool) {
     }
     let last = frenet.len() - 1;
     let back = last.saturating_sub(T_H);
-    let dt = ((last - back) as f64 * crate::baselines::dt()).max(crate::baselines::dt());
+    let dt = ((last - back) as f64 * hatn_types::DT_S_F64).max(hatn_types::DT_S_F64);
     let rate = ((frenet[last].s - frenet[back].s) / dt).max(0.5);
-    let frames = (target - frenet[last].s) / rate / crate::baselines::dt();
+    let frames = (target - frenet[last].s) / rate / hatn_types::DT_S_F64;
     (first + last as f64 + frames, true)
 }

@@ -19,7 +19,7 @@ pub fn velocity(track: &Track, index: usize) -> DVec2 {
 
 /// [`velocity`] on a slice of consecutive observations.
 pub fn velocity_in(points: &[TrackPoint], index: usize) -> DVec2 {
-    let dt = crate::baselines::dt();
+    let dt = hatn_types::DT_S_F64;
     match (index.checked_sub(1), points.get(index)) {
         (Some(prev), Some(p)) => (p.pos - points[prev].pos) / dt,
         (None, Some(p)) => points.get(1).map_or(p.vel, |q| (q.pos - p.pos) / dt),

@@ -185,7 +185,7 @@ pub fn observations(track: &Track, current: usize) -> Vec<RouteObs> {
     let Some(cur) = track.points.get(current) else {
         return Vec::new();
     };
-    let dt = crate::baselines::dt();
+    let dt = hatn_types::DT_S_F64;
     track.points[first..=current]
         .iter()
         .map(|p| RouteObs {
