@@ -15,3 +15,7 @@ pub mod eval;
 pub mod frenet;
 pub mod map;
 pub mod scene;
+
+/// T_F predicted positions, one per future step (t + 0.1 s, ..., t + 3 s), map frame, metres:
+/// what every predictor, served or baseline, returns.
+pub type Trajectory = [glam::DVec2; hatn_types::T_F];

@@ -9,6 +9,7 @@
 
 mod clock;
 mod path_cv;
+pub mod path_follow;
 mod predictor;
 mod tracks;
 mod validate;

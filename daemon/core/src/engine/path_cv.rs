@@ -4,7 +4,7 @@
 //! from its history ring with the same code `hatn eval --route inferred` uses
 //! ([`crate::scene::routes`]) and merged into at most `MAX_MODES` modes, stored per track slot
 //! in arrays sized once. [`Predictor::predict`] (possibly on two threads) writes each mode with
-//! [`crate::baselines::path_cv::follow_path`], the function `hatn eval`'s `path_cv` column
+//! [`crate::engine::path_follow::follow_path`], the function `hatn eval`'s `path_cv` column
 //! scores. Statuses:
 //! - a mode along a path: `ROUTE_INFERRED` (no `KINEMATIC_FALLBACK`: it uses the map; no
 //!   `MODEL`: nothing is learned), plus `SHORT_HISTORY` under `T_H` points;
@@ -16,8 +16,8 @@
 use glam::DVec2;
 use hatn_types::{AgentPrediction, DT_S, T_F, T_H, status};
 
+use super::path_follow::{DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan};
 use super::predictor::{ConstantVelocity, Predictor, Scene};
-use crate::baselines::path_cv::{DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan};
 use crate::scene::routes::{ROUTE_HISTORY, RouteInference, RouteObs};
 
 /// Oldest history point route inference looks at: the `ROUTE_HISTORY` steps of a 10 Hz track

@@ -15,12 +15,12 @@ pub mod report;
 use glam::DVec2;
 use hatn_types::T_F;
 
-use crate::baselines::path_cv::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use crate::baselines::{
     FsmRule, IdmParams, RidgeModels, RidgePath, RidgePlain, Trajectory, constant_velocity_observed,
     fsm, idm,
 };
 use crate::data::{Window, windows};
+use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use crate::frenet::Frenet;
 use crate::map::PathId;
 use crate::scene::motion::velocity;

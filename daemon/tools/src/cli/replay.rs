@@ -18,9 +18,9 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 
 use hatn_core::baselines::constant_velocity_observed;
-use hatn_core::baselines::path_cv::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use hatn_core::data::windows::DEFAULT_STRIDE;
 use hatn_core::data::{ReadOptions, Recording, Window, read_file, windows};
+use hatn_core::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use hatn_core::eval::{ErrorAccumulator, ErrorSummary, assign_recording, future};
 use hatn_core::map::Map;
 use hatn_core::scene::motion::velocity;

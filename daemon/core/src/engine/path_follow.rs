@@ -9,7 +9,7 @@
 use glam::DVec2;
 use hatn_types::{DT_S_F64, MAX_MODES, T_F};
 
-use super::Trajectory;
+use crate::Trajectory;
 use crate::frenet::{Frenet, Polyline};
 use crate::map::Map;
 use crate::scene::routes::{RouteCandidate, RouteInference, RouteObs, route_modes};
