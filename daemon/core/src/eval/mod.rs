@@ -1,4 +1,4 @@
-//! The evaluation protocol (DESIGN.md "How we measure"): every vehicle window with T_H + T_F
+//! The evaluation protocol (as in the paper's Table 2): every vehicle window with T_H + T_F
 //! frames, one every `stride` frames, scored by every method on the same samples; ADE and FDE
 //! at 0.3 s and 3 s; error by step; semantic-graph statistics.
 //!

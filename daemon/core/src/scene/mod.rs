@@ -2,7 +2,7 @@
 //! from the past), its interacting vehicles, and its semantic graph of Dynamic Insertion Areas
 //! (DIA) with features and labels, batched into padded tensors.
 //!
-//! Our reading of the paper (Appendix A and DESIGN.md), as implemented here:
+//! Our reading of the paper (its Appendix A), as implemented here:
 //! - [`routes`]: which reference path each vehicle follows. `oracle` is the offline assignment of
 //!   the whole track (the paper's setting); `inferred` uses only the past (lanelet containment,
 //!   heading, reachability from the past lanelets, and a short kinematic look-ahead).
