@@ -14,9 +14,9 @@
 //! vehicle with a lower key has not cleared.
 
 use super::driver::follow_accel;
-use super::network::ConflictKind;
+use super::network::{ConflictKind, Network};
 use super::scene::HoldKind;
-use super::traffic::{Phase, Simulation, travel_time};
+use super::vehicle::{Phase, Vehicle, travel_time};
 
 /// A yielding driver starts judging gaps this far before the yield line.
 pub const YIELD_DECISION_DIST: f64 = 15.0;
@@ -25,17 +25,17 @@ const YIELD_DECEL: f64 = 2.0;
 
 /// Phase changes, commits and conflict-braking flags, vehicle by vehicle in a fixed order
 /// (each decision sees the ones made before it in the same step).
-pub(crate) fn update_phases(sim: &mut Simulation, t: f64) {
-    for i in 0..sim.vehicles.len() {
-        let veh = &sim.vehicles[i];
-        let route = &sim.net.routes[veh.spec.route];
+pub(crate) fn update_phases(net: &Network, vehicles: &mut [Vehicle], t: f64) {
+    for i in 0..vehicles.len() {
+        let veh = &vehicles[i];
+        let route = &net.routes[veh.spec.route];
         match veh.phase {
             Phase::Committed => {
-                let braking = zones_to_brake_for(sim, i);
-                sim.vehicles[i].braking_for = braking;
+                let braking = zones_to_brake_for(net, vehicles, i);
+                vehicles[i].braking_for = braking;
             }
             Phase::Approaching => {
-                if !front_of_queue(sim, i) {
+                if !front_of_queue(net, vehicles, i) {
                     continue;
                 }
                 let dist = route.hold_s - veh.front();
@@ -62,7 +62,7 @@ pub(crate) fn update_phases(sim: &mut Simulation, t: f64) {
                     }),
                 };
                 if let Some(phase) = next {
-                    sim.vehicles[i].phase = phase;
+                    vehicles[i].phase = phase;
                 }
             }
             Phase::AtLine {
@@ -72,12 +72,12 @@ pub(crate) fn update_phases(sim: &mut Simulation, t: f64) {
                 if t < eligible_at {
                     continue;
                 }
-                if route.hold == HoldKind::AllWayStop && !first_come(sim, i, arrived) {
+                if route.hold == HoldKind::AllWayStop && !first_come(net, vehicles, i, arrived) {
                     continue;
                 }
-                if let Some((lower, upper)) = try_commit(sim, i) {
-                    let key = pick_key(sim, lower, upper);
-                    let veh = &mut sim.vehicles[i];
+                if let Some((lower, upper)) = try_commit(net, vehicles, i) {
+                    let key = pick_key(vehicles, lower, upper);
+                    let veh = &mut vehicles[i];
                     veh.phase = Phase::Committed;
                     veh.key = key;
                 }
@@ -88,9 +88,9 @@ pub(crate) fn update_phases(sim: &mut Simulation, t: f64) {
 
 /// The braking a vehicle's right-of-way situation asks for: its hold line while it is not
 /// committed, and the zones it has decided to stop before.
-pub(crate) fn rule_accel(sim: &Simulation, i: usize) -> f64 {
-    let me = &sim.vehicles[i];
-    let route = &sim.net.routes[me.spec.route];
+pub(crate) fn rule_accel(net: &Network, vehicles: &[Vehicle], i: usize) -> f64 {
+    let me = &vehicles[i];
+    let route = &net.routes[me.spec.route];
     let p = &me.driver;
     let mut a = f64::INFINITY;
     match me.phase {
@@ -125,9 +125,9 @@ pub(crate) fn rule_accel(sim: &Simulation, i: usize) -> f64 {
 /// Conflicts whose zone vehicle `i` must stop before now: a vehicle ordered before it has
 /// not cleared the zone, and either it could not make it after that vehicle at its present
 /// speed, or it is about to run out of room to stop comfortably (or it already started).
-fn zones_to_brake_for(sim: &Simulation, i: usize) -> Vec<usize> {
-    let me = &sim.vehicles[i];
-    let route = &sim.net.routes[me.spec.route];
+fn zones_to_brake_for(net: &Network, vehicles: &[Vehicle], i: usize) -> Vec<usize> {
+    let me = &vehicles[i];
+    let route = &net.routes[me.spec.route];
     let mut out = Vec::new();
     for c in &route.conflicts {
         if me.rear() > c.hi || me.front() > c.lo + 0.05 {
@@ -135,7 +135,7 @@ fn zones_to_brake_for(sim: &Simulation, i: usize) -> Vec<usize> {
         }
         let mut blocked = false;
         let mut t_clear = f64::NEG_INFINITY;
-        for other in &sim.vehicles {
+        for other in vehicles {
             if other.spec.route != c.other_route
                 || other.phase != Phase::Committed
                 || other.key >= me.key
@@ -171,22 +171,22 @@ fn zones_to_brake_for(sim: &Simulation, i: usize) -> Vec<usize> {
 }
 
 /// No vehicle from the same entry that is not yet committed is ahead of vehicle `i`.
-fn front_of_queue(sim: &Simulation, i: usize) -> bool {
-    let me = &sim.vehicles[i];
-    let entry = sim.net.routes[me.spec.route].entry;
-    !sim.vehicles.iter().any(|o| {
+fn front_of_queue(net: &Network, vehicles: &[Vehicle], i: usize) -> bool {
+    let me = &vehicles[i];
+    let entry = net.routes[me.spec.route].entry;
+    !vehicles.iter().any(|o| {
         o.track_id != me.track_id
             && o.phase != Phase::Committed
-            && sim.net.routes[o.spec.route].entry == entry
+            && net.routes[o.spec.route].entry == entry
             && o.s > me.s
     })
 }
 
 /// All-way stop: no vehicle waiting at another line, with a route conflicting with ours,
 /// arrived before us.
-fn first_come(sim: &Simulation, i: usize, arrived: f64) -> bool {
-    let me = &sim.vehicles[i];
-    !sim.vehicles.iter().any(|o| {
+fn first_come(net: &Network, vehicles: &[Vehicle], i: usize, arrived: f64) -> bool {
+    let me = &vehicles[i];
+    !vehicles.iter().any(|o| {
         let Phase::AtLine {
             arrived: theirs, ..
         } = o.phase
@@ -195,22 +195,22 @@ fn first_come(sim: &Simulation, i: usize, arrived: f64) -> bool {
         };
         o.track_id != me.track_id
             && (theirs, o.track_id) < (arrived, me.track_id)
-            && sim.net.conflicting[me.spec.route][o.spec.route]
+            && net.conflicting[me.spec.route][o.spec.route]
     })
 }
 
 /// Gap acceptance for vehicle `i`; the open interval of keys it may take if it goes now.
-pub(crate) fn try_commit(sim: &Simulation, i: usize) -> Option<(f64, f64)> {
-    let me = &sim.vehicles[i];
+pub(crate) fn try_commit(net: &Network, vehicles: &[Vehicle], i: usize) -> Option<(f64, f64)> {
+    let me = &vehicles[i];
     let r = me.spec.route;
-    let route = &sim.net.routes[r];
+    let route = &net.routes[r];
     let p = &me.driver;
     let mut lower = f64::NEG_INFINITY;
     let mut upper = f64::INFINITY;
 
     // Committed vehicles on our lane keep their order: ahead of us stays ahead.
-    for (q, couplings) in sim.net.couplings[r].iter().enumerate() {
-        for other in &sim.vehicles {
+    for (q, couplings) in net.couplings[r].iter().enumerate() {
+        for other in vehicles {
             if other.spec.route != q
                 || other.phase != Phase::Committed
                 || other.track_id == me.track_id
@@ -241,7 +241,7 @@ pub(crate) fn try_commit(sim: &Simulation, i: usize) -> Option<(f64, f64)> {
         let cap = me.profile_min(me.s, c.hi);
         let my_arrival = travel_time(c.lo - me.front(), me.v, accel, cap);
         let my_clearing = travel_time(c.hi - me.rear(), me.v, accel, cap);
-        for (j, other) in sim.vehicles.iter().enumerate() {
+        for (j, other) in vehicles.iter().enumerate() {
             if other.spec.route != c.other_route
                 || other.phase != Phase::Committed
                 || other.rear() >= c.other_hi
@@ -280,7 +280,7 @@ pub(crate) fn try_commit(sim: &Simulation, i: usize) -> Option<(f64, f64)> {
     }
     let mut either = Vec::new();
     for &(j, before, after) in &claims {
-        let key = sim.vehicles[j].key;
+        let key = vehicles[j].key;
         match (before, after) {
             (false, false) => return None,
             (true, false) => upper = upper.min(key),
@@ -300,10 +300,9 @@ pub(crate) fn try_commit(sim: &Simulation, i: usize) -> Option<(f64, f64)> {
 
 /// A key strictly between `lower` and `upper` and unlike any committed vehicle's key;
 /// renumbers all keys (keeping their order) when the interval has become too narrow.
-fn pick_key(sim: &mut Simulation, mut lower: f64, mut upper: f64) -> f64 {
+fn pick_key(vehicles: &mut [Vehicle], mut lower: f64, mut upper: f64) -> f64 {
     for _ in 0..2 {
-        let above = sim
-            .vehicles
+        let above = vehicles
             .iter()
             .filter(|v| v.phase == Phase::Committed && v.key > lower)
             .map(|v| v.key)
@@ -319,8 +318,7 @@ fn pick_key(sim: &mut Simulation, mut lower: f64, mut upper: f64) -> f64 {
             return key;
         }
         // Renumber 1, 2, 3, ... in key order and map the bounds along.
-        let mut keys: Vec<f64> = sim
-            .vehicles
+        let mut keys: Vec<f64> = vehicles
             .iter()
             .filter(|v| v.phase == Phase::Committed)
             .map(|v| v.key)
@@ -328,11 +326,7 @@ fn pick_key(sim: &mut Simulation, mut lower: f64, mut upper: f64) -> f64 {
         keys.sort_by(f64::total_cmp);
         keys.dedup();
         let rank = |k: f64| keys.partition_point(|&x| x < k) as f64 + 1.0;
-        for v in sim
-            .vehicles
-            .iter_mut()
-            .filter(|v| v.phase == Phase::Committed)
-        {
+        for v in vehicles.iter_mut().filter(|v| v.phase == Phase::Committed) {
             v.key = rank(v.key);
         }
         if lower.is_finite() {

@@ -22,6 +22,7 @@ pub mod scene;
 pub mod scene_intersection;
 pub mod scene_roundabout;
 pub mod traffic;
+pub mod vehicle;
 pub mod verify;
 
 use std::path::{Path, PathBuf};
@@ -33,7 +34,8 @@ pub use csv_writer::{BehaviourChange, DriverRecord};
 pub use driver::DriverParams;
 pub use network::{Network, NetworkError};
 pub use scene::SceneMap;
-pub use traffic::{Phase, Simulation, TrafficParams, VehicleSpec};
+pub use traffic::{Simulation, TrafficParams};
+pub use vehicle::{Phase, VehicleSpec};
 
 use hatn_core::data::{Recording, Track, TrackPoint};
 
