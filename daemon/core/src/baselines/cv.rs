@@ -1,30 +1,27 @@
-//! Constant velocity in Cartesian coordinates, from the current recorded velocity.
+//! Constant velocity in Cartesian coordinates, on recorded tracks. The extrapolation itself is
+//! the engine's ([`cv_trajectory`]), so what `hatn eval` scores is what hatnd serves.
 
-use glam::DVec2;
-
-use super::{Trajectory, dt};
+use super::Trajectory;
 use crate::data::{Track, TrackPoint};
+use crate::engine::cv_trajectory;
 use crate::scene::motion::velocity;
 
 /// From observation `current` of `track`, at its velocity from observed positions
 /// ([`crate::scene::motion`]); what `hatn eval` scores.
 pub fn constant_velocity_observed(track: &Track, current: usize) -> Trajectory {
-    extrapolate(track.points[current].pos, velocity(track, current))
+    cv_trajectory(track.points[current].pos, velocity(track, current))
 }
 
 /// From one observation at its recorded velocity (for recordings, `vx, vy` lean on the next
 /// position: see [`crate::scene::motion`]; prefer [`constant_velocity_observed`]).
 pub fn constant_velocity(now: &TrackPoint) -> Trajectory {
-    extrapolate(now.pos, now.vel)
-}
-
-fn extrapolate(pos: DVec2, vel: DVec2) -> Trajectory {
-    std::array::from_fn(|k| pos + vel * ((k + 1) as f64 * dt()))
+    cv_trajectory(now.pos, now.vel)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec2;
 
     #[test]
     fn extrapolates_the_last_displacement() {

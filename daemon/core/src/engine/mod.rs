@@ -26,7 +26,7 @@ use hatn_types::{
 use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
 pub use path_cv::PathCv;
-pub use predictor::{ConstantVelocity, CvVelocity, Predictor, Scene, SceneAgent};
+pub use predictor::{ConstantVelocity, CvVelocity, Predictor, Scene, SceneAgent, cv_trajectory};
 pub use tracks::{HISTORY_CAP, History, HistoryPoint, Track, TrackTable};
 pub use validate::{
     Limits, SnapshotRejection, check_agent, check_header, is_plausible_motion, mark_duplicates,

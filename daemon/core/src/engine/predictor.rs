@@ -7,7 +7,7 @@
 //! slot is reassigned and handed out mutably, one agent at a time.
 
 use glam::DVec2;
-use hatn_types::{AgentPrediction, DT_S, Mode, NO_ROUTE, T_F, T_H, status};
+use hatn_types::{AgentPrediction, Mode, NO_ROUTE, T_F, T_H, status};
 
 use super::tracks::Track;
 use crate::map::Map;
@@ -105,14 +105,22 @@ impl Default for ConstantVelocity {
 /// Largest gap between two history points a velocity is differenced over.
 const MAX_DIFFERENCE_GAP_NS: u64 = 500_000_000;
 
+/// The positions at `t + DT, ..., t + T_F DT` from `pos` at constant `vel`: the one
+/// constant-velocity extrapolation, served by [`ConstantVelocity`] and scored by `hatn eval`
+/// ([`crate::baselines::cv`]), so the two cannot drift apart.
+pub fn cv_trajectory(pos: DVec2, vel: DVec2) -> [DVec2; T_F] {
+    let dt = crate::baselines::dt();
+    std::array::from_fn(|k| pos + vel * ((k + 1) as f64 * dt))
+}
+
 impl ConstantVelocity {
     /// Writes one constant-velocity mode from `pos`, `vel` into `mode`.
     pub fn fill_mode(&self, pos: DVec2, vel: DVec2, mode: &mut Mode) {
         mode.probability = 1.0;
         mode.route_id = NO_ROUTE;
-        for k in 0..T_F {
-            let t = (k + 1) as f64 * DT_S as f64;
-            let p = pos + vel * t;
+        let dt = crate::baselines::dt();
+        for (k, p) in cv_trajectory(pos, vel).into_iter().enumerate() {
+            let t = (k + 1) as f64 * dt;
             mode.points[k] = [p.x as f32, p.y as f32];
             mode.sigma[k] = self.sigma0_m + self.sigma_per_s * t as f32;
         }
