@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use hatn::sim::{SimConfig, simulate};
 use hatn_benches::{TICK_NS, frame, scene};
-use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig, PathCv, Predictor, Scene};
+use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig, PathCv, Predictor, TickView};
 use hatn_core::map::Map;
 use hatn_types::{AgentPrediction, AgentState, MAX_AGENTS, PerceptionSnapshot, status};
 
@@ -23,8 +23,8 @@ impl Predictor for SplitCv {
     fn parallel_min_agents(&self) -> usize {
         2
     }
-    fn predict(&self, scene: &Scene<'_>, i: usize, n: &mut u64, out: &mut AgentPrediction) {
-        ConstantVelocity::default().predict(scene, i, &mut (), out);
+    fn predict(&self, view: &TickView<'_>, i: usize, n: &mut u64, out: &mut AgentPrediction) {
+        ConstantVelocity::default().predict(view, i, &mut (), out);
         *n += 1;
     }
 }

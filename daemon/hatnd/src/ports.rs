@@ -20,8 +20,9 @@ pub type Ipc = ipc::Service;
 pub const MAX_CLIENTS: usize = 32;
 /// Perception writers at once (the perception stack, replay tools).
 pub const MAX_PERCEPTION_WRITERS: usize = 8;
-/// Nodes per service, counting dead ones not yet cleaned up.
-const MAX_NODES: usize = 4 * MAX_CLIENTS;
+/// iceoryx2 nodes (processes) per service, counting dead ones not yet cleaned up; not the
+/// semantic graph's nodes (`hatn_core::scene::MAX_NODES`).
+const MAX_IPC_NODES: usize = 4 * MAX_CLIENTS;
 
 pub struct Ports {
     pub perception: Subscriber<Ipc, PerceptionSnapshot, ()>,
@@ -119,7 +120,7 @@ fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
             configure(
                 node.service_builder(&n)
                     .publish_subscribe::<T>()
-                    .max_nodes(MAX_NODES),
+                    .max_nodes(MAX_IPC_NODES),
             )
             .open_or_create()
         },
@@ -147,7 +148,7 @@ fn event(
         || {
             node.service_builder(&n)
                 .event()
-                .max_nodes(MAX_NODES)
+                .max_nodes(MAX_IPC_NODES)
                 .max_notifiers(notifiers)
                 .max_listeners(listeners)
                 .open_or_create()

@@ -27,8 +27,8 @@ fn generated_maps_load_with_the_project_loader() {
         (SceneKind::Roundabout, (24, 16, 0, 76)),
     ] {
         let cfg = config(kind, 1, 1.0);
-        let scene = sim::build_scene(kind, cfg.arm_length());
-        let osm = sim::osm_writer::write_osm(&scene);
+        let layout = sim::build_layout(kind, cfg.arm_length());
+        let osm = sim::osm_writer::write_osm(&layout);
         let map = Map::from_osm_str(kind.name(), &osm).expect("the generated map loads");
         let crossings = map
             .conflict_points
@@ -55,7 +55,7 @@ fn generated_maps_load_with_the_project_loader() {
 
         // Every simulated route is one of the loader's paths, with the same stop line and
         // (within a few centimetres) the same centreline.
-        let net = Network::build(&scene).expect("network");
+        let net = Network::build(&layout).expect("network");
         for route in &net.routes {
             let ids: Vec<i64> = route
                 .lanelets
@@ -161,8 +161,8 @@ fn busy_runs_are_collision_free_and_within_the_acceleration_bound() {
         assert!(a <= 4.0, "{kind:?}: |a| up to {a}");
 
         // Positions stay within centimetres of the route's centreline.
-        let scene = sim::build_scene(kind, cfg.arm_length());
-        let net = Network::build(&scene).expect("network");
+        let layout = sim::build_layout(kind, cfg.arm_length());
+        let net = Network::build(&layout).expect("network");
         let mut worst: f64 = 0.0;
         for (track, driver) in out.recording.tracks.iter().zip(&out.drivers) {
             assert_eq!(track.id, driver.track_id);
@@ -215,7 +215,7 @@ fn passing_order(
     a_to_zone: f64,
     b_accepted_gap: f64,
 ) -> Vec<u32> {
-    let net = Network::build(&sim::build_scene(scene, 60.0)).expect("network");
+    let net = Network::build(&sim::build_layout(scene, 60.0)).expect("network");
     let route = |label: &str| {
         net.routes
             .iter()

@@ -5,7 +5,7 @@
 //! preallocated in [`Engine::new`], so after warm-up a tick allocates nothing. Prediction is a
 //! [`Predictor`]: [`ConstantVelocity`] without a map (status `KINEMATIC_FALLBACK`), [`PathCv`]
 //! with one (online route inference, one constant-speed mode per plausible path, status
-//! `ROUTE_INFERRED`); SGN/EDN/MEKF plug in behind the same trait, using [`Scene::map`].
+//! `ROUTE_INFERRED`); SGN/EDN/MEKF plug in behind the same trait, using [`TickView::map`].
 
 mod clock;
 mod path_cv;
@@ -26,8 +26,8 @@ use hatn_types::{
 use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
 pub use path_cv::PathCv;
-pub use predictor::{ConstantVelocity, CvVelocity, Predictor, Scene, SceneAgent, cv_trajectory};
-pub use tracks::{HISTORY_CAP, History, HistoryPoint, Track, TrackTable};
+pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView, cv_trajectory};
+pub use tracks::{AgentTable, HISTORY_CAP, History, HistoryPoint, TrackedAgent};
 pub use validate::{
     Limits, SnapshotRejection, check_agent, check_header, is_plausible_motion, mark_duplicates,
 };
@@ -113,11 +113,11 @@ pub struct Engine<P: Predictor = ConstantVelocity> {
     config: EngineConfig,
     predictor: P,
     map: Option<Arc<Map>>,
-    tracks: TrackTable,
+    tracks: AgentTable,
     /// One predictor state per track slot.
     states: Vec<P::TrackState>,
     /// This tick's valid agents (capacity `MAX_AGENTS`, never grows).
-    scene_agents: Vec<SceneAgent>,
+    tick_agents: Vec<TickAgent>,
     flags: [u32; MAX_AGENTS],
     clock: PerceptionClock,
     stats: EngineStats,
@@ -140,9 +140,9 @@ impl<P: Predictor> Engine<P> {
             },
             predictor,
             map,
-            tracks: TrackTable::new(max_tracks),
+            tracks: AgentTable::new(max_tracks),
             states: (0..max_tracks).map(|_| P::TrackState::default()).collect(),
-            scene_agents: Vec::with_capacity(MAX_AGENTS),
+            tick_agents: Vec::with_capacity(MAX_AGENTS),
             flags: [0; MAX_AGENTS],
             clock: PerceptionClock::new(
                 (config.max_forward_jump_s.max(0.0) * 1e9) as u64,
@@ -169,7 +169,7 @@ impl<P: Predictor> Engine<P> {
         self.map.as_ref()
     }
 
-    pub fn tracks(&self) -> &TrackTable {
+    pub fn tracks(&self) -> &AgentTable {
         &self.tracks
     }
 
@@ -214,14 +214,14 @@ impl<P: Predictor> Engine<P> {
         let t2 = Instant::now();
 
         // Prediction.
-        let scene = Scene {
+        let view = TickView {
             stamp_ns: now,
             map: self.map.as_deref(),
             tracks: self.tracks.slots(),
-            agents: &self.scene_agents,
+            agents: &self.tick_agents,
         };
-        self.predictor.prepare(&scene);
-        let m = self.scene_agents.len();
+        self.predictor.prepare(&view);
+        let m = self.tick_agents.len();
         let states = SharedMut(self.states.as_mut_ptr());
         let outs = SharedMut(out.agents.as_mut_ptr());
         let predictor = &self.predictor;
@@ -235,11 +235,11 @@ impl<P: Predictor> Engine<P> {
             {
                 let half = m / 2;
                 w.run_pair(
-                    &|| predict_range(predictor, &scene, 0..half, states, outs),
-                    &|| predict_range(predictor, &scene, half..m, states, outs),
+                    &|| predict_range(predictor, &view, 0..half, states, outs),
+                    &|| predict_range(predictor, &view, half..m, states, outs),
                 );
             }
-            _ => predict_range(predictor, &scene, 0..m, states, outs),
+            _ => predict_range(predictor, &view, 0..m, states, outs),
         }
         let t3 = Instant::now();
 
@@ -308,13 +308,13 @@ impl<P: Predictor> Engine<P> {
     }
 
     /// Appends every valid agent to its track's history (restarting tracks whose motion is
-    /// impossible, and forgetting those unseen too long), and lists them in `scene_agents`.
+    /// impossible, and forgetting those unseen too long), and lists them in `tick_agents`.
     /// Adds [`status::TRACK_RESTARTED`] to `self.flags` where a track restarted. Returns the
     /// agents rejected and the tracks forgotten.
     fn update_histories(&mut self, agents: &[hatn_types::AgentState], now: u64) -> (u32, u32) {
         let forget_ns = (self.config.forget_after_s.max(0.0) * 1e9) as u64;
         let limits = self.config.limits;
-        self.scene_agents.clear();
+        self.tick_agents.clear();
         let mut rejected = 0u32;
         for (i, a) in agents.iter().enumerate() {
             if self.flags[i] & status::REJECTED_ANY != 0 {
@@ -354,7 +354,7 @@ impl<P: Predictor> Engine<P> {
             if is_new || restart {
                 self.states[slot] = P::TrackState::default();
             }
-            self.scene_agents.push(SceneAgent {
+            self.tick_agents.push(TickAgent {
                 slot: slot as u32,
                 index: i as u32,
             });
@@ -366,19 +366,19 @@ impl<P: Predictor> Engine<P> {
     }
 }
 
-/// Predicts `scene.agents[range]`.
+/// Predicts `view.agents[range]`.
 fn predict_range<P: Predictor>(
     predictor: &P,
-    scene: &Scene<'_>,
+    view: &TickView<'_>,
     range: std::ops::Range<usize>,
     states: SharedMut<P::TrackState>,
     outs: SharedMut<AgentPrediction>,
 ) {
     for i in range {
-        let a = scene.agents[i];
+        let a = view.agents[i];
         // SAFETY: each valid agent has its own track slot (duplicates were rejected, and a slot
         // maps to one id) and its own output index, so the two threads, which get disjoint
-        // ranges of `scene.agents`, never touch the same state or output entry. Slots are
+        // ranges of `view.agents`, never touch the same state or output entry. Slots are
         // < states.len() and indices < MAX_AGENTS by construction.
         let (state, out) = unsafe {
             (
@@ -386,7 +386,7 @@ fn predict_range<P: Predictor>(
                 &mut *outs.0.add(a.index as usize),
             )
         };
-        predictor.predict(scene, i, state, out);
+        predictor.predict(view, i, state, out);
     }
 }
 

@@ -16,7 +16,7 @@
 use glam::DVec2;
 use hatn_types::{AgentPrediction, DT_S, T_F, T_H, status};
 
-use super::predictor::{ConstantVelocity, Predictor, Scene};
+use super::predictor::{ConstantVelocity, Predictor, TickView};
 use crate::baselines::path_cv::{DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan};
 use crate::scene::routes::{ROUTE_HISTORY, RouteInference, RouteObs};
 
@@ -72,13 +72,13 @@ impl Predictor for PathCv {
         "path-cv"
     }
 
-    fn prepare(&mut self, scene: &Scene<'_>) {
-        if self.plans.len() < scene.tracks.len() {
+    fn prepare(&mut self, view: &TickView<'_>) {
+        if self.plans.len() < view.tracks.len() {
             // Warm-up only: the engine's slot table never grows.
-            self.plans.resize(scene.tracks.len(), SlotPlan::default());
+            self.plans.resize(view.tracks.len(), SlotPlan::default());
         }
-        for a in scene.agents {
-            let track = &scene.tracks[a.slot as usize];
+        for a in view.agents {
+            let track = &view.tracks[a.slot as usize];
             let p = &mut self.plans[a.slot as usize];
             p.plan.n = 0;
             p.fallback_status = 0;
@@ -88,7 +88,7 @@ impl Predictor for PathCv {
                 continue;
             }
             let (Some(map), Some((_, vel)), Some(now)) =
-                (scene.map, self.cv.motion(track), track.history.latest())
+                (view.map, self.cv.motion(track), track.history.latest())
             else {
                 continue;
             };
@@ -114,11 +114,11 @@ impl Predictor for PathCv {
         }
     }
 
-    fn predict(&self, scene: &Scene<'_>, agent: usize, _: &mut (), out: &mut AgentPrediction) {
-        let track = scene.track(agent);
-        let sp = self.plans.get(scene.agents[agent].slot as usize);
+    fn predict(&self, view: &TickView<'_>, agent: usize, _: &mut (), out: &mut AgentPrediction) {
+        let track = view.track(agent);
+        let sp = self.plans.get(view.agents[agent].slot as usize);
         let (Some(map), Some(sp), Some(now)) = (
-            scene.map,
+            view.map,
             sp.filter(|sp| sp.plan.n > 0),
             sp.and_then(|sp| sp.now),
         ) else {

@@ -1,6 +1,7 @@
-//! The pluggable prediction step, and the constant-velocity predictor served as the fallback.
+//! The pluggable prediction step, and the constant-velocity predictor: what hatnd serves
+//! without a map, and [`super::PathCv`]'s answer for agents it has no path for.
 //!
-//! A predictor sees the whole scene of one tick ([`Scene`]): every valid agent with its history
+//! A predictor sees all of one tick ([`TickView`]): every valid agent with its history
 //! and the map, so interaction-aware models (semantic graphs over conflicting paths, SGN, EDN)
 //! and online route inference fit behind the same trait. Per-vehicle adaptation state (MEKF)
 //! lives in [`Predictor::TrackState`], one per track slot, owned by the engine, reset when a
@@ -9,32 +10,32 @@
 use glam::DVec2;
 use hatn_types::{AgentPrediction, Mode, NO_ROUTE, T_F, T_H, status};
 
-use super::tracks::Track;
+use super::tracks::TrackedAgent;
 use crate::map::Map;
 
 /// One valid agent of this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SceneAgent {
-    /// Its slot in [`Scene::tracks`].
+pub struct TickAgent {
+    /// Its slot in [`TickView::tracks`].
     pub slot: u32,
     /// Its index in the snapshot and in the output frame.
     pub index: u32,
 }
 
 /// What a predictor sees of one tick.
-pub struct Scene<'a> {
+pub struct TickView<'a> {
     /// Stamp of the snapshot, perception clock, nanoseconds.
     pub stamp_ns: u64,
     /// The map, when the daemon was given one (route inference needs it).
     pub map: Option<&'a Map>,
     /// All track slots; only those named by `agents` (and other `active` ones) are meaningful.
-    pub tracks: &'a [Track],
+    pub tracks: &'a [TrackedAgent],
     /// The valid agents of this snapshot, in snapshot order.
-    pub agents: &'a [SceneAgent],
+    pub agents: &'a [TickAgent],
 }
 
-impl Scene<'_> {
-    pub fn track(&self, agent: usize) -> &Track {
+impl TickView<'_> {
+    pub fn track(&self, agent: usize) -> &TrackedAgent {
         &self.tracks[self.agents[agent].slot as usize]
     }
 }
@@ -53,16 +54,16 @@ pub trait Predictor: Send + Sync {
         16
     }
 
-    /// Scene-level work, once per tick, on one thread, before any [`Predictor::predict`]
+    /// Tick-level work, once per tick, on one thread, before any [`Predictor::predict`]
     /// (route inference, semantic graphs, batching). Must not allocate after warm-up.
-    fn prepare(&mut self, _scene: &Scene<'_>) {}
+    fn prepare(&mut self, _view: &TickView<'_>) {}
 
-    /// Predicts `scene.agents[agent]` into `out`, which arrives reset
+    /// Predicts `view.agents[agent]` into `out`, which arrives reset
     /// ([`AgentPrediction::default`] with `track_id` and `source_stamp_ns` set). May run on two
     /// threads at once, each with its own agents.
     fn predict(
         &self,
-        scene: &Scene<'_>,
+        view: &TickView<'_>,
         agent: usize,
         state: &mut Self::TrackState,
         out: &mut AgentPrediction,
@@ -80,8 +81,8 @@ pub enum CvVelocity {
     Reported,
 }
 
-/// Constant velocity: the paper's CV baseline and the fallback the daemon serves until a
-/// learned model is loaded.
+/// Constant velocity: the paper's CV baseline, served when hatnd has no map (with one,
+/// [`super::PathCv`] is served and falls back to this for agents no path fits).
 #[derive(Debug, Clone, Copy)]
 pub struct ConstantVelocity {
     pub velocity: CvVelocity,
@@ -129,7 +130,7 @@ impl ConstantVelocity {
 
 impl ConstantVelocity {
     /// The newest position and the velocity this predictor extrapolates (see [`CvVelocity`]).
-    pub fn motion(&self, track: &Track) -> Option<(DVec2, DVec2)> {
+    pub fn motion(&self, track: &TrackedAgent) -> Option<(DVec2, DVec2)> {
         let now = track.history.latest()?;
         let vel = match (self.velocity, track.history.back(1)) {
             (CvVelocity::FromPositions, Some(prev))
@@ -145,7 +146,7 @@ impl ConstantVelocity {
 
     /// The constant-velocity prediction of `track` with its status bits (the fallback every
     /// predictor serves when it has nothing better).
-    pub fn predict_track(&self, track: &Track, out: &mut AgentPrediction) {
+    pub fn predict_track(&self, track: &TrackedAgent, out: &mut AgentPrediction) {
         let Some((pos, vel)) = self.motion(track) else {
             return;
         };
@@ -176,7 +177,7 @@ impl Predictor for ConstantVelocity {
         usize::MAX
     }
 
-    fn predict(&self, scene: &Scene<'_>, agent: usize, _: &mut (), out: &mut AgentPrediction) {
-        self.predict_track(scene.track(agent), out);
+    fn predict(&self, view: &TickView<'_>, agent: usize, _: &mut (), out: &mut AgentPrediction) {
+        self.predict_track(view.track(agent), out);
     }
 }

@@ -355,8 +355,8 @@ impl Predictor for CountingCv {
     fn parallel_min_agents(&self) -> usize {
         2
     }
-    fn predict(&self, scene: &Scene<'_>, i: usize, n: &mut u32, out: &mut AgentPrediction) {
-        ConstantVelocity::default().predict(scene, i, &mut (), out);
+    fn predict(&self, view: &TickView<'_>, i: usize, n: &mut u32, out: &mut AgentPrediction) {
+        ConstantVelocity::default().predict(view, i, &mut (), out);
         *n += 1;
         out.goal_distance_m = *n as f32;
     }

@@ -73,9 +73,10 @@ impl History {
     }
 }
 
-/// What the engine knows about one tracked agent.
+/// What the engine knows about one live agent, from the snapshots so far (a recorded track is
+/// [`crate::data::Track`]).
 #[derive(Debug, Clone, Default)]
-pub struct Track {
+pub struct TrackedAgent {
     pub id: u32,
     pub kind: u8,
     pub length: f64,
@@ -87,24 +88,25 @@ pub struct Track {
     pub active: bool,
 }
 
-impl Track {
+impl TrackedAgent {
     pub fn agent_kind(&self) -> AgentKind {
         AgentKind::from_u8(self.kind)
     }
 }
 
-/// Fixed table of track slots; a track keeps its slot until forgotten.
-pub struct TrackTable {
-    slots: Vec<Track>,
+/// Fixed table of track slots, one [`TrackedAgent`] each; an agent keeps its slot until
+/// forgotten.
+pub struct AgentTable {
+    slots: Vec<TrackedAgent>,
     index: HashMap<u32, usize>,
     free: Vec<usize>,
 }
 
-impl TrackTable {
+impl AgentTable {
     pub fn new(capacity: usize) -> Self {
         let capacity = capacity.max(1);
         Self {
-            slots: vec![Track::default(); capacity],
+            slots: vec![TrackedAgent::default(); capacity],
             // Twice the capacity so inserts never grow it.
             index: HashMap::with_capacity(capacity * 2),
             free: (0..capacity).rev().collect(),
@@ -119,11 +121,11 @@ impl TrackTable {
         self.index.len()
     }
 
-    pub fn slots(&self) -> &[Track] {
+    pub fn slots(&self) -> &[TrackedAgent] {
         &self.slots
     }
 
-    pub fn slot(&self, i: usize) -> &Track {
+    pub fn slot(&self, i: usize) -> &TrackedAgent {
         &self.slots[i]
     }
 
@@ -164,7 +166,7 @@ impl TrackTable {
         (s, true)
     }
 
-    pub fn slot_mut(&mut self, i: usize) -> &mut Track {
+    pub fn slot_mut(&mut self, i: usize) -> &mut TrackedAgent {
         &mut self.slots[i]
     }
 
@@ -223,7 +225,7 @@ mod tests {
 
     #[test]
     fn table_assigns_forgets_and_evicts() {
-        let mut t = TrackTable::new(2);
+        let mut t = AgentTable::new(2);
         let (a, new_a) = t.slot_for(10, 1);
         assert!(new_a);
         assert_eq!(t.slot_for(10, 2), (a, false));

@@ -14,8 +14,8 @@
 //! vehicle with a lower key has not cleared.
 
 use super::driver::follow_accel;
+use super::layout::HoldKind;
 use super::network::{ConflictKind, Network};
-use super::scene::HoldKind;
 use super::vehicle::{Phase, Vehicle, travel_time};
 
 /// A yielding driver starts judging gaps this far before the yield line.

@@ -16,11 +16,9 @@
 mod control;
 pub mod csv_writer;
 pub mod driver;
+pub mod layout;
 pub mod network;
 pub mod osm_writer;
-pub mod scene;
-pub mod scene_intersection;
-pub mod scene_roundabout;
 pub mod traffic;
 pub mod vehicle;
 pub mod verify;
@@ -32,8 +30,8 @@ use hatn_types::{AgentKind, MAX_AGENTS};
 
 pub use csv_writer::{BehaviourChange, DriverRecord};
 pub use driver::DriverParams;
+pub use layout::Layout;
 pub use network::{Network, NetworkError};
-pub use scene::SceneMap;
 pub use traffic::{Simulation, TrafficParams};
 pub use vehicle::{Phase, VehicleSpec};
 
@@ -50,8 +48,8 @@ impl SceneKind {
     /// The scene's map and recording folder name.
     pub fn name(self) -> &'static str {
         match self {
-            Self::Intersection => scene_intersection::NAME,
-            Self::Roundabout => scene_roundabout::NAME,
+            Self::Intersection => layout::intersection::NAME,
+            Self::Roundabout => layout::roundabout::NAME,
         }
     }
 
@@ -240,10 +238,10 @@ impl SimOutput {
 }
 
 /// The scene's map and routes (arms of the given length).
-pub fn build_scene(kind: SceneKind, arm_length: f64) -> SceneMap {
+pub fn build_layout(kind: SceneKind, arm_length: f64) -> Layout {
     match kind {
-        SceneKind::Intersection => scene_intersection::build(arm_length),
-        SceneKind::Roundabout => scene_roundabout::build(arm_length),
+        SceneKind::Intersection => layout::intersection::build(arm_length),
+        SceneKind::Roundabout => layout::roundabout::build(arm_length),
     }
 }
 
@@ -258,9 +256,9 @@ pub fn simulate_with_progress(
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<SimOutput, SimError> {
     cfg.validate()?;
-    let scene = build_scene(cfg.scene, cfg.arm_length());
-    let osm = osm_writer::write_osm(&scene);
-    let net = Network::build(&scene)?;
+    let layout = build_layout(cfg.scene, cfg.arm_length());
+    let osm = osm_writer::write_osm(&layout);
+    let net = Network::build(&layout)?;
     let frames = (cfg.duration_s * 10.0).round().max(1.0) as u64;
     let mut sim = Simulation::new(net, cfg.traffic());
     for f in 0..frames {

@@ -11,7 +11,7 @@
 
 use glam::DVec2;
 
-use super::scene::{HoldKind, SceneMap};
+use super::layout::{HoldKind, Layout};
 use hatn_core::frenet::{Polyline, wrap_angle};
 
 /// Centrelines closer than this are in conflict: more than the widest two cars side by side
@@ -122,8 +122,8 @@ pub enum NetworkError {
 }
 
 impl Network {
-    pub fn build(scene: &SceneMap) -> Result<Self, NetworkError> {
-        let routes = scene
+    pub fn build(layout: &Layout) -> Result<Self, NetworkError> {
+        let routes = layout
             .routes
             .iter()
             .map(|def| {
@@ -131,7 +131,7 @@ impl Network {
                 let mut lanelet_s = Vec::with_capacity(def.lanelets.len());
                 let mut s = 0.0;
                 for &l in &def.lanelets {
-                    let c = &scene.lanelets[l].centerline;
+                    let c = &layout.lanelets[l].centerline;
                     let len: f64 = c.windows(2).map(|w| w[0].distance(w[1])).sum();
                     lanelet_s.push((s, s + len));
                     s += len;
@@ -143,7 +143,7 @@ impl Network {
                 }
                 let line =
                     Polyline::new(&pts).ok_or_else(|| NetworkError::BadRoute(def.label.clone()))?;
-                let entry = &scene.entries[def.entry];
+                let entry = &layout.entries[def.entry];
                 let hold_s = lanelet_s[0].1 - entry.hold_before_end;
                 let length = line.length();
                 let n = (length / GRID).ceil() as usize + 1;
@@ -306,18 +306,18 @@ impl Network {
                 });
             }
         }
-        let mut routes_by_entry = vec![Vec::new(); scene.entries.len()];
+        let mut routes_by_entry = vec![Vec::new(); layout.entries.len()];
         for (i, r) in routes.iter().enumerate() {
             routes_by_entry[r.entry].push(i);
         }
         Ok(Self {
-            name: scene.name.clone(),
+            name: layout.name.clone(),
             routes,
             conflicts,
             couplings,
             conflicting,
             routes_by_entry,
-            entry_names: scene.entries.iter().map(|e| e.name.clone()).collect(),
+            entry_names: layout.entries.iter().map(|e| e.name.clone()).collect(),
         })
     }
 }

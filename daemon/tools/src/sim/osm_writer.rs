@@ -1,10 +1,10 @@
-//! Writes a [`SceneMap`] as Lanelet2 OSM XML in the layout of the INTERACTION maps: lat/lon
+//! Writes a [`Layout`] as Lanelet2 OSM XML in the layout of the INTERACTION maps: lat/lon
 //! nodes (the inverse of the UTM projector the loader uses), then ways, then relations
 //! (lanelets, then regulatory elements), ids in the same ranges as the real files.
 
 use std::fmt::Write as _;
 
-use super::scene::{MemberRef, SceneMap};
+use super::layout::{Layout, MemberRef};
 use hatn_core::map::projection::Projector;
 
 pub const NODE_ID0: i64 = 1000;
@@ -17,7 +17,7 @@ pub fn lanelet_osm_id(index: usize) -> i64 {
 }
 
 /// The whole document; deterministic (fixed order, exact float formatting).
-pub fn write_osm(map: &SceneMap) -> String {
+pub fn write_osm(map: &Layout) -> String {
     let projector = Projector::default();
     let mut out = String::with_capacity(256 * (map.nodes.len() + map.ways.len()));
     out.push_str("<?xml version=\"1.0\"?>\n<osm version=\"0.6\" generator=\"hatn-sim\">\n");

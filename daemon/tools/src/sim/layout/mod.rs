@@ -1,6 +1,10 @@
-//! A synthetic scene as the simulator authors it: the OSM primitives (nodes, ways, lanelets,
-//! regulatory elements) that [`super::osm_writer`] writes, plus what traffic needs (entries,
-//! routes, hold lines). Everything is in the local map frame (metres); ids are indices.
+//! A synthetic scene's layout as the simulator authors it: the OSM primitives (nodes, ways,
+//! lanelets, regulatory elements) that [`super::osm_writer`] writes, plus what traffic needs
+//! (entries, routes, hold lines). Everything is in the local map frame (metres); ids are
+//! indices. One submodule per scene builds its [`Layout`].
+
+pub mod intersection;
+pub mod roundabout;
 
 use glam::DVec2;
 
@@ -31,7 +35,7 @@ pub struct LaneletDef {
     pub right: usize,
     /// In the direction of travel, finely sampled.
     pub centerline: Vec<DVec2>,
-    /// Indices into [`SceneMap::regulatory`].
+    /// Indices into [`Layout::regulatory`].
     pub regulatory: Vec<usize>,
 }
 
@@ -70,8 +74,9 @@ pub struct RouteDef {
     pub label: String,
 }
 
+/// Everything [`super::osm_writer`] and [`super::Network`] need of one synthetic scene.
 #[derive(Debug, Clone, Default)]
-pub struct SceneMap {
+pub struct Layout {
     pub name: String,
     pub nodes: Vec<DVec2>,
     pub ways: Vec<WayDef>,
@@ -81,7 +86,7 @@ pub struct SceneMap {
     pub routes: Vec<RouteDef>,
 }
 
-impl SceneMap {
+impl Layout {
     pub fn new(name: &str) -> Self {
         Self {
             name: name.to_owned(),

@@ -10,9 +10,9 @@
 
 use glam::DVec2;
 
-use super::scene::{
-    CENTER, EntryDef, HoldKind, MemberRef, RegElemDef, RouteDef, SceneMap, arc_points, dir,
-    hermite, interior, line_points,
+use super::{
+    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, arc_points, dir, hermite,
+    interior, line_points,
 };
 
 pub const NAME: &str = "SIM_Roundabout";
@@ -35,9 +35,9 @@ const CURB: &[(&str, &str)] = &[("subtype", "high"), ("type", "curbstone")];
 const VIRTUAL: &[(&str, &str)] = &[("type", "virtual")];
 
 /// Builds the scene; `arm_length` is the length of each arm's lanes (metres).
-pub fn build(arm_length: f64) -> SceneMap {
+pub fn build(arm_length: f64) -> Layout {
     let (w, hw_ring) = (LANE_WIDTH, RING_WIDTH / 2.0);
-    let mut m = SceneMap::new(NAME);
+    let mut m = Layout::new(NAME);
     let speed_limit = m.regulatory_element(RegElemDef {
         tags: vec![
             ("sign_type", "25mph"),

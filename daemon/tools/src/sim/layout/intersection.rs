@@ -9,9 +9,9 @@
 
 use glam::DVec2;
 
-use super::scene::{
-    CENTER, EntryDef, HoldKind, MemberRef, RegElemDef, RouteDef, SceneMap, arc_points, dir,
-    interior, line_points,
+use super::{
+    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, arc_points, dir, interior,
+    line_points,
 };
 
 pub const NAME: &str = "SIM_Intersection";
@@ -38,9 +38,9 @@ struct Arm {
 }
 
 /// Builds the scene; `arm_length` is the length of each arm's lanes (metres).
-pub fn build(arm_length: f64) -> SceneMap {
+pub fn build(arm_length: f64) -> Layout {
     let (w, r) = (LANE_WIDTH, JUNCTION_HALF);
-    let mut m = SceneMap::new(NAME);
+    let mut m = Layout::new(NAME);
     let speed_limit = m.regulatory_element(RegElemDef {
         tags: vec![
             ("sign_type", "25mph"),
