@@ -39,7 +39,8 @@ pub fn frame() -> Box<PredictionFrame> {
     unsafe { Box::<PredictionFrame>::new_zeroed().assume_init() }
 }
 
-/// The served engine (constant velocity) with `threads` compute threads.
+/// The engine as hatnd runs it without a map (constant velocity), with `threads` compute
+/// threads.
 pub fn engine(threads: usize) -> Engine {
     let cfg = EngineConfig {
         threads,

@@ -22,7 +22,8 @@ pub struct Settings {
     /// fallback
     #[arg(long)]
     pub map: Option<PathBuf>,
-    /// Directory of a trained model; without it the constant-velocity fallback is served
+    /// Directory of a trained model; without it hatnd serves constant speed along inferred
+    /// paths (constant velocity without --map)
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)

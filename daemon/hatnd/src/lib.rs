@@ -66,10 +66,10 @@ fn check_model_dir(dir: &Path) -> anyhow::Result<()> {
     if !dir.is_dir() {
         bail!("model {}: not a directory", dir.display());
     }
-    // The learned model (SGN/EDN/MEKF) is not in this build yet; serving the fallback while
-    // the operator asked for a model would hide that.
+    // The learned model (SGN/EDN/MEKF) is not in this build yet; serving the map-based
+    // predictor while the operator asked for a model would hide that.
     bail!(
-        "model {}: learned models are not supported by this build yet (start without --model to serve the constant-velocity fallback)",
+        "model {}: learned models are not supported by this build yet (start without --model to serve constant speed along inferred paths, or constant velocity without --map)",
         dir.display()
     )
 }
