@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use hatn_benches::{TICK_NS, scene};
+use hatn_benches::{TICK_NS, parallel_lanes};
 use hatn_client::{Client, ClientConfig};
 use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
@@ -70,7 +70,7 @@ fn round_trip(c: &mut Criterion) {
         };
         let mut k = 0u64;
         for n in [8usize, 128] {
-            let mut s = scene(1, n);
+            let mut s = parallel_lanes(1, n);
             g.bench_with_input(BenchmarkId::new(format!("{threads}thr"), n), &n, |b, _| {
                 b.iter(|| {
                     k += 1;

@@ -4,12 +4,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
-use std::sync::Arc;
-
-use hatn::sim::{SimConfig, simulate};
-use hatn_benches::{TICK_NS, frame, scene};
+use hatn_benches::{TICK_NS, fill_from_tracks, frame, parallel_lanes, simulated_vehicles};
 use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig, PathCv, Predictor, TickView};
-use hatn_core::map::Map;
 use hatn_types::{AgentPrediction, AgentState, MAX_AGENTS, PerceptionSnapshot, status};
 
 /// Constant velocity that always splits over the two threads, so the worker path is covered.
@@ -73,7 +69,7 @@ fn ticks_allocate_nothing_after_warm_up() {
         };
         let mut e = Engine::new(cfg, SplitCv, None).unwrap();
         let mut out = frame();
-        let mut s = scene(1, 128);
+        let mut s = parallel_lanes(1, 128);
         let mut step = |k: u64, e: &mut Engine<SplitCv>, s: &mut PerceptionSnapshot| {
             s.seq = k;
             s.stamp_ns = k * TICK_NS;
@@ -114,10 +110,10 @@ fn path_cv_ticks_allocate_nothing_after_warm_up() {
         };
         let mut e = Engine::new(cfg, PathCv::default(), Some(map.clone())).unwrap();
         let mut out = frame();
-        let mut s = scene(1, 0);
+        let mut s = parallel_lanes(1, 0);
         let mut routed = 0usize;
         let mut step = |k: u64, e: &mut Engine<PathCv>, s: &mut PerceptionSnapshot| {
-            fill_from_tracks(s, k, &tracks);
+            assert_eq!(fill_from_tracks(s, k, MAX_AGENTS, &tracks), MAX_AGENTS);
             assert!(e.tick(s, &mut out).is_ok());
             routed += out
                 .agents()
@@ -138,40 +134,5 @@ fn path_cv_ticks_allocate_nothing_after_warm_up() {
             routed > 100 * 128,
             "only {routed} route-inferred predictions"
         );
-    }
-}
-
-/// The simulated map and the position sequences of its vehicles.
-fn simulated_vehicles() -> (Arc<Map>, Vec<Vec<AgentState>>) {
-    let sim = simulate(&SimConfig {
-        duration_s: 60.0,
-        ..SimConfig::default()
-    })
-    .unwrap();
-    let map = Arc::new(Map::from_osm_str(&sim.scene_name, &sim.osm).unwrap());
-    let tracks: Vec<Vec<AgentState>> = sim
-        .recording
-        .tracks
-        .iter()
-        .filter(|t| t.points.len() >= 60)
-        .map(|t| t.points.iter().map(|p| t.agent_state(p)).collect())
-        .collect();
-    assert!(!tracks.is_empty());
-    (map, tracks)
-}
-
-/// 128 vehicles at step `k`: vehicle `i` replays track `i % n`, shifted in time so they spread
-/// over the map (wrapping around at the end of its track).
-fn fill_from_tracks(s: &mut PerceptionSnapshot, k: u64, tracks: &[Vec<AgentState>]) {
-    s.seq = k;
-    s.stamp_ns = k * TICK_NS;
-    s.len = 0;
-    for i in 0..MAX_AGENTS {
-        let t = &tracks[i % tracks.len()];
-        let a = t[(k as usize + 13 * i) % t.len()];
-        assert!(s.push(AgentState {
-            track_id: 7000 + i as u32,
-            ..a
-        }));
     }
 }

@@ -1,14 +1,16 @@
 //! Helpers for the end-to-end tests: find (or build) the real `hatnd`, start it under a unique
-//! service prefix, and always stop it again.
+//! service prefix, and always stop it again. The perception fixtures (cars, snapshots, frames)
+//! are shared with the engine's unit tests and the benches, so every layer is fed alike.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use hatn_client::{Client, ClientConfig};
-use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot};
+use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
+use serde_json::Value;
 
 /// 10 Hz perception.
 pub const TICK_NS: u64 = 100_000_000;
@@ -64,6 +66,56 @@ pub fn hatn_path() -> PathBuf {
     binary("hatn", "HATN")
 }
 
+/// The workspace root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// Runs `cmd` (stdin closed) and asserts it succeeded, showing its output when it did not.
+pub fn run(cmd: &mut Command, what: &str) -> Output {
+    let out = cmd
+        .stdin(Stdio::null())
+        .output()
+        .expect("starting a command");
+    assert!(
+        out.status.success(),
+        "{what} failed ({}):\nstdout: {}\nstderr: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The JSON a command printed on stdout.
+pub fn json(out: &Output, what: &str) -> Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{what}: not JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+/// `hatn ARGS`, which must succeed and print JSON.
+pub fn hatn_json(args: &[&str]) -> Value {
+    let what = format!("hatn {args:?}");
+    json(&run(Command::new(hatn_path()).args(args), &what), &what)
+}
+
+/// The number at `path` in `v` (panics, naming it, when it is missing).
+pub fn num(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for k in path {
+        x = &x[*k];
+    }
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} missing in {v}"))
+}
+
 /// A service prefix no other test (or test run) uses.
 pub fn unique_prefix(test: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -102,6 +154,22 @@ impl Daemon {
 
     pub fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// SIGSTOP: the daemon stalls, as a starved or swapped-out process does.
+    pub fn pause(&self) {
+        self.signal("-STOP");
+    }
+
+    /// SIGCONT after [`Daemon::pause`].
+    pub fn resume(&self) {
+        self.signal("-CONT");
+    }
+
+    fn signal(&self, sig: &str) {
+        let pid = self.pid().to_string();
+        let status = Command::new("kill").args([sig, &pid]).status();
+        assert!(status.is_ok_and(|s| s.success()), "kill {sig} {pid} failed");
     }
 
     /// kill -9, then reap.
@@ -156,6 +224,7 @@ pub fn quiet_iceoryx() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
 
+/// A 4.5 m car `id` at `x` on the lane `y = 3 id`, moving along x at `vx`.
 pub fn car(id: u32, x: f32, vx: f32) -> AgentState {
     AgentState {
         track_id: id,
@@ -171,19 +240,30 @@ pub fn car(id: u32, x: f32, vx: f32) -> AgentState {
     }
 }
 
-/// A heap snapshot of this layout (never on the stack in bulk).
+/// A heap snapshot of this layout (never on the stack in bulk), stamped at step `seq`.
 pub fn snapshot(seq: u64, agents: &[AgentState]) -> Box<PerceptionSnapshot> {
+    snapshot_at(seq, seq * TICK_NS, agents)
+}
+
+/// [`snapshot`] with its own stamp; every agent must fit.
+pub fn snapshot_at(seq: u64, stamp_ns: u64, agents: &[AgentState]) -> Box<PerceptionSnapshot> {
     let mut s = Box::new(PerceptionSnapshot {
         layout_version: LAYOUT_VERSION,
         len: 0,
         seq,
-        stamp_ns: seq * TICK_NS,
+        stamp_ns,
         agents: [AgentState::default(); MAX_AGENTS],
     });
     for a in agents {
-        s.push(*a);
+        assert!(s.push(*a), "more than {MAX_AGENTS} agents");
     }
     s
+}
+
+/// A zeroed frame on the heap.
+pub fn frame() -> Box<PredictionFrame> {
+    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
+    unsafe { Box::<PredictionFrame>::new_zeroed().assume_init() }
 }
 
 /// `n` cars moving along x at 10 m/s, at perception step `seq`.
@@ -196,18 +276,41 @@ pub fn traffic(seq: u64, n: u32) -> Box<PerceptionSnapshot> {
 /// Publishes `snap` and waits for the frame answering it (generous time-out); returns whether
 /// it arrived fresh.
 pub fn round_trip(client: &mut Client, snap: &PerceptionSnapshot) -> Option<bool> {
+    exchange(client, snap).map(|(_, fresh)| fresh)
+}
+
+/// Publishes `snap` and waits (generously) for the frame answering it; a copy of it and
+/// whether it was fresh.
+pub fn exchange(
+    client: &mut Client,
+    snap: &PerceptionSnapshot,
+) -> Option<(Box<PredictionFrame>, bool)> {
     client.publish(snap).expect("publishing");
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < deadline {
-        if let Some(f) = client
-            .wait_next(Duration::from_millis(200))
-            .expect("waiting")
-            && f.source_seq == snap.seq
-        {
-            return Some(f.is_fresh());
-        }
+    answer_to(client, snap.seq, Duration::from_secs(5))
+}
+
+/// Steps `1..=last` of [`traffic`] with `n` cars, each answered fresh: histories to build on.
+pub fn warm_up(client: &mut Client, last: u64, n: u32) {
+    for seq in 1..=last {
+        assert_eq!(
+            round_trip(client, &traffic(seq, n)),
+            Some(true),
+            "snapshot {seq}"
+        );
     }
-    None
+}
+
+/// Every agent of `frame` is predicted on a full history (no `SHORT_HISTORY`).
+pub fn assert_full_histories(frame: &PredictionFrame) {
+    for a in frame.agents() {
+        assert!(a.is_predicted(), "track {}", a.track_id);
+        assert_eq!(
+            a.status & hatn_types::status::SHORT_HISTORY,
+            0,
+            "track {}",
+            a.track_id
+        );
+    }
 }
 
 /// Two busy processes beside the test, as a loaded vehicle computer has; killed on drop.
@@ -290,11 +393,11 @@ impl SilentWriter {
     }
 }
 
-/// A copy of `frame` on the heap.
-pub fn frame_copy(frame: &hatn_types::PredictionFrame) -> Box<hatn_types::PredictionFrame> {
-    // SAFETY: PredictionFrame is plain old data (all-zero is valid); copied to the heap.
-    let mut b: Box<hatn_types::PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
-    unsafe { std::ptr::copy_nonoverlapping(frame, &mut *b, 1) };
+/// A copy of `from` on the heap.
+pub fn frame_copy(from: &PredictionFrame) -> Box<PredictionFrame> {
+    let mut b = frame();
+    // SAFETY: PredictionFrame is plain old data; copied whole into the heap frame.
+    unsafe { std::ptr::copy_nonoverlapping(from, &mut *b, 1) };
     b
 }
 
@@ -303,7 +406,7 @@ pub fn answer_to(
     client: &mut Client,
     seq: u64,
     timeout: Duration,
-) -> Option<(Box<hatn_types::PredictionFrame>, bool)> {
+) -> Option<(Box<PredictionFrame>, bool)> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if let Some(f) = client

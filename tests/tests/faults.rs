@@ -98,9 +98,7 @@ fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
     let prefix = unique_prefix("repeat");
     let _d = Daemon::start(&prefix);
     let mut c = connect(&prefix);
-    for seq in 1..=12 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 6)), Some(true));
-    }
+    warm_up(&mut c, 12, 6);
     // Perception stalls and republishes its last snapshot with the same stamp.
     let mut stalled = traffic(12, 6);
     for k in 0..20 {
@@ -111,17 +109,13 @@ fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
     wait_heartbeat(&mut c, |h| h.duplicate_snapshots == 20);
     let mut s = traffic(13, 6);
     s.seq = 200;
-    c.publish(&s).unwrap();
-    let (frame, fresh) = answer_to(&mut c, 200, Duration::from_secs(5)).unwrap();
+    let (frame, fresh) = exchange(&mut c, &s).unwrap();
     assert!(fresh);
     let hb = wait_heartbeat(&mut c, |h| h.last_source_seq == 200);
     assert_eq!(hb.tracked_agents, 6);
     assert_eq!(hb.rejected_snapshots, 0);
     // The histories survived: 13 steps, no longer a short history.
-    for a in frame.agents() {
-        assert!(a.is_predicted());
-        assert_eq!(a.status & status::SHORT_HISTORY, 0, "track {}", a.track_id);
-    }
+    assert_full_histories(&frame);
 }
 
 #[test]
@@ -129,9 +123,7 @@ fn one_snapshot_stamped_far_ahead_costs_only_itself() {
     let prefix = unique_prefix("future");
     let _d = Daemon::start(&prefix);
     let mut c = connect(&prefix);
-    for seq in 1..=10 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
-    }
+    warm_up(&mut c, 10, 4);
     let mut wild = traffic(11, 4);
     wild.stamp_ns = u64::MAX / 2;
     c.publish(&wild).unwrap();
@@ -139,16 +131,10 @@ fn one_snapshot_stamped_far_ahead_costs_only_itself() {
     for seq in 12..=21 {
         let mut s = traffic(seq - 1, 4);
         s.seq = seq;
-        c.publish(&s).unwrap();
-        let (frame, fresh) = answer_to(&mut c, seq, Duration::from_secs(5))
+        let (frame, fresh) = exchange(&mut c, &s)
             .unwrap_or_else(|| panic!("real snapshot {seq} rejected after a wild stamp"));
         assert!(fresh);
-        assert!(
-            frame
-                .agents()
-                .iter()
-                .all(|a| a.status & status::SHORT_HISTORY == 0)
-        );
+        assert_full_histories(&frame);
     }
     assert_eq!(c.last_heartbeat().unwrap().rejected_snapshots, 1);
 }
@@ -158,13 +144,10 @@ fn a_teleport_or_a_reused_id_restarts_the_track() {
     let prefix = unique_prefix("teleport");
     let _d = Daemon::start(&prefix);
     let mut c = connect(&prefix);
-    for seq in 1..=5 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 3)), Some(true));
-    }
+    warm_up(&mut c, 5, 3);
     let mut s = traffic(6, 3);
     s.agents[1].x += 50.0;
-    c.publish(&s).unwrap();
-    let (frame, _) = answer_to(&mut c, 6, Duration::from_secs(5)).unwrap();
+    let (frame, _) = exchange(&mut c, &s).unwrap();
     assert_ne!(frame.get(1).unwrap().status & status::TRACK_RESTARTED, 0);
     assert_eq!(frame.get(0).unwrap().status & status::TRACK_RESTARTED, 0);
     assert!(frame.get(1).unwrap().is_predicted());
@@ -178,9 +161,7 @@ fn the_valid_copy_of_a_duplicated_id_is_kept() {
     let mut bad = car(9, f32::NAN, 10.0);
     bad.y = 27.0;
     let good = car(9, 1.0, 10.0);
-    let s = snapshot(1, &[bad, good]);
-    c.publish(&s).unwrap();
-    let (frame, _) = answer_to(&mut c, 1, Duration::from_secs(5)).unwrap();
+    let (frame, _) = exchange(&mut c, &snapshot(1, &[bad, good])).unwrap();
     assert_ne!(frame.agents[0].status & status::REJECTED_ANY, 0);
     assert!(frame.agents[1].is_predicted());
     assert!((frame.agents[1].modes[0].points[0][0] - 2.0).abs() < 1e-3);
@@ -191,32 +172,16 @@ fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
     let prefix = unique_prefix("stall");
     let d = Daemon::start(&prefix);
     let mut c = connect(&prefix);
-    for seq in 1..=5 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
-    }
+    warm_up(&mut c, 5, 4);
     let ticks_before = wait_heartbeat(&mut c, |h| h.last_source_seq == 5).ticks;
-    // The daemon stalls (stopped, as a starved or swapped-out process is) while perception
-    // goes on at 10 Hz.
-    let pid = d.pid().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    // The daemon stalls while perception goes on at 10 Hz.
+    d.pause();
     for seq in 6..=10 {
         c.publish(&traffic(seq, 4)).unwrap();
         std::thread::sleep(Duration::from_millis(100));
     }
     std::thread::sleep(Duration::from_millis(300));
-    assert!(
-        Command::new("kill")
-            .args(["-CONT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.resume();
     let (frame, _) = answer_to(&mut c, 10, Duration::from_secs(5)).unwrap();
     assert!(
         frame.input_wait_ns >= 500_000_000,
@@ -235,17 +200,9 @@ fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
         f.freshness()
     );
     // Perception goes on: fresh again at once, on histories that saw every step.
-    let (frame, fresh) = {
-        c.publish(&traffic(11, 4)).unwrap();
-        answer_to(&mut c, 11, Duration::from_secs(5)).unwrap()
-    };
+    let (frame, fresh) = exchange(&mut c, &traffic(11, 4)).unwrap();
     assert!(fresh);
-    assert!(
-        frame
-            .agents()
-            .iter()
-            .all(|a| a.status & status::SHORT_HISTORY == 0)
-    );
+    assert_full_histories(&frame);
 }
 
 #[test]
@@ -297,27 +254,14 @@ fn a_frame_of_a_stopped_daemon_turns_stale_by_its_heartbeat() {
     let mut d = Daemon::start(&prefix);
     let mut c = connect(&prefix);
     assert_eq!(round_trip(&mut c, &traffic(1, 2)), Some(true));
-    let pid = d.pid().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.pause();
     std::thread::sleep(c.config().heartbeat_timeout + Duration::from_millis(200));
     let f = c.latest().unwrap().unwrap();
     assert!(matches!(
         f.freshness(),
         Freshness::Stale(StaleReason::DaemonSilent { .. })
     ));
-    assert!(
-        Command::new("kill")
-            .args(["-CONT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.resume();
     assert!(d.alive());
 }
 

@@ -5,35 +5,8 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 
 use hatn_e2e::*;
-use serde_json::Value;
-
-fn run_json(args: &[&str]) -> Value {
-    let out = Command::new(hatn_path())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "hatn {args:?} failed: {stderr}");
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "hatn {args:?}: not JSON ({e}): {}",
-            String::from_utf8_lossy(&out.stdout)
-        )
-    })
-}
-
-fn num(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for k in path {
-        x = &x[*k];
-    }
-    x.as_f64()
-        .unwrap_or_else(|| panic!("{path:?} missing in {v}"))
-}
 
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 0.01 * b.abs().max(1e-9)
@@ -45,7 +18,7 @@ fn demo_then_replay_matches_eval_within_one_percent() {
     let dirs = dir.display().to_string();
 
     // The README's job: simulate, serve, replay, summarise, draw; exit 0.
-    let demo = run_json(&["demo", "--json", "--duration-s", "40", "--out", &dirs]);
+    let demo = hatn_json(&["demo", "--json", "--duration-s", "40", "--out", &dirs]);
     assert!(num(&demo, &["vehicles"]) > 0.0);
     assert!(num(&demo, &["ticks"]) > 0.0);
     assert!(num(&demo, &["replay", "latency", "p99_us"]) > 0.0);
@@ -57,7 +30,7 @@ fn demo_then_replay_matches_eval_within_one_percent() {
         .join("recorded_trackfiles/SIM_Intersection/vehicle_tracks_000.csv")
         .display()
         .to_string();
-    let eval = run_json(&["eval", "--map", &map, "--tracks", &tracks, "--json"]);
+    let eval = hatn_json(&["eval", "--map", &map, "--tracks", &tracks, "--json"]);
 
     // With the map hatnd serves path_cv (eval's "path_cv" column); without one, constant
     // velocity (eval's "cv").
@@ -65,7 +38,7 @@ fn demo_then_replay_matches_eval_within_one_percent() {
         let prefix = unique_prefix("replay");
         let extra: &[&str] = if with_map { &["--map", &map] } else { &[] };
         let _d = Daemon::start_with(&prefix, extra);
-        let replay = run_json(&[
+        let replay = hatn_json(&[
             "replay", "--map", &map, "--tracks", &tracks, "--rate", "max", "--json", "--prefix",
             &prefix,
         ]);

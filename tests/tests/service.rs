@@ -219,19 +219,10 @@ fn wait_handled(c: &mut hatn_client::Client, before: u64) {
 
 /// Publishes `snap` and returns a copy of the frame answering it.
 fn frame_for(c: &mut hatn_client::Client, snap: &PerceptionSnapshot) -> Box<PredictionFrame> {
-    c.publish(snap).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < deadline {
-        if let Some(f) = c.wait_next(Duration::from_millis(200)).unwrap()
-            && f.source_seq == snap.seq
-        {
-            // SAFETY: PredictionFrame is plain old data; copied to the heap, not the stack.
-            let mut b: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
-            unsafe { std::ptr::copy_nonoverlapping(f.frame(), &mut *b, 1) };
-            return b;
-        }
+    match exchange(c, snap) {
+        Some((frame, _)) => frame,
+        None => panic!("no frame for snapshot {}", snap.seq),
     }
-    panic!("no frame for snapshot {}", snap.seq);
 }
 
 fn fill_garbage(bytes: &mut [u8], seed: &mut u64) {

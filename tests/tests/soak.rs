@@ -73,16 +73,8 @@ impl Rng {
 fn agent(i: u32, k: u64) -> AgentState {
     let v = 8.0 + (i % 8) as f32;
     AgentState {
-        track_id: i,
-        kind: 1,
-        x: -300.0 + v * 0.1 * (k % 6000) as f32,
         y: 4.0 * i as f32,
-        vx: v,
-        vy: 0.0,
-        yaw: 0.0,
-        length: 4.5,
-        width: 1.8,
-        ..Default::default()
+        ..car(i, -300.0 + v * 0.1 * (k % 6000) as f32, v)
     }
 }
 

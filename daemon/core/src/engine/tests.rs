@@ -1,41 +1,14 @@
 use super::*;
+use hatn_e2e::{TICK_NS, frame, snapshot_at as snapshot};
 use hatn_types::{AgentState, DT_S, NO_ROUTE, T_F};
 
-fn snapshot(seq: u64, stamp_ns: u64, agents: &[AgentState]) -> Box<PerceptionSnapshot> {
-    let mut s = Box::new(PerceptionSnapshot {
-        layout_version: LAYOUT_VERSION,
-        len: 0,
-        seq,
-        stamp_ns,
-        agents: [AgentState::default(); MAX_AGENTS],
-    });
-    for a in agents {
-        assert!(s.push(*a));
-    }
-    s
-}
-
-fn frame() -> Box<PredictionFrame> {
-    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
-    unsafe { Box::<PredictionFrame>::new_zeroed().assume_init() }
-}
-
+/// The e2e fixture's car, on y = 0 (it puts every id on a lane of its own).
 fn car(id: u32, x: f32, vx: f32) -> AgentState {
     AgentState {
-        track_id: id,
-        kind: 1,
-        x,
         y: 0.0,
-        vx,
-        vy: 0.0,
-        yaw: 0.0,
-        length: 4.5,
-        width: 1.8,
-        ..Default::default()
+        ..hatn_e2e::car(id, x, vx)
     }
 }
-
-const TICK_NS: u64 = 100_000_000;
 
 fn engine(threads: usize) -> Engine {
     let cfg = EngineConfig {
