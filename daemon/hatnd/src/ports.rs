@@ -106,23 +106,35 @@ fn racing<T, E: std::fmt::Debug>(
 /// How long a service may look half-created before it is taken to be broken.
 const RACE_WINDOW: Duration = Duration::from_secs(2);
 
+/// How a publish-subscribe service is sized. Every one keeps the newest samples when a
+/// subscriber falls behind (safe overflow) and lets a subscriber hold two at once.
+struct PubSubSize {
+    publishers: usize,
+    subscribers: usize,
+    /// Samples a late subscriber receives on connecting.
+    history: usize,
+    buffer: usize,
+}
+
 fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     node: &Node<Ipc>,
     prefix: &str,
     leaf: &str,
-    configure: impl Fn(
-        iceoryx2::service::builder::publish_subscribe::Builder<T, (), Ipc>,
-    ) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), Ipc>,
+    size: PubSubSize,
 ) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
     let n = name(prefix, leaf)?;
     racing(
         || {
-            configure(
-                node.service_builder(&n)
-                    .publish_subscribe::<T>()
-                    .max_nodes(MAX_IPC_NODES),
-            )
-            .open_or_create()
+            node.service_builder(&n)
+                .publish_subscribe::<T>()
+                .max_nodes(MAX_IPC_NODES)
+                .max_publishers(size.publishers)
+                .max_subscribers(size.subscribers)
+                .history_size(size.history)
+                .subscriber_max_buffer_size(size.buffer)
+                .subscriber_max_borrowed_samples(2)
+                .enable_safe_overflow(true)
+                .open_or_create()
         },
         |e| {
             matches!(
@@ -163,31 +175,40 @@ fn event(
 /// anything else: it is the lock that makes one hatnd serve a prefix. A second hatnd, even one
 /// started at the same moment, finds the slot taken by a live node and is refused.
 pub fn open(node: &Node<Ipc>, prefix: &str) -> anyhow::Result<Ports> {
-    let heartbeat = pubsub::<Heartbeat>(node, prefix, service::HEARTBEAT, |b| {
-        b.max_publishers(1)
-            .max_subscribers(MAX_CLIENTS)
-            .history_size(1)
-            .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(2)
-            .enable_safe_overflow(true)
-    })?;
+    let heartbeat = pubsub::<Heartbeat>(
+        node,
+        prefix,
+        service::HEARTBEAT,
+        PubSubSize {
+            publishers: 1,
+            subscribers: MAX_CLIENTS,
+            history: 1,
+            buffer: 2,
+        },
+    )?;
     let heartbeat_publisher = lock_heartbeat(node, prefix, &heartbeat)?;
-    let perception = pubsub::<PerceptionSnapshot>(node, prefix, service::PERCEPTION, |b| {
-        b.max_publishers(MAX_PERCEPTION_WRITERS)
-            .max_subscribers(4)
-            .history_size(0)
-            .subscriber_max_buffer_size(8)
-            .subscriber_max_borrowed_samples(2)
-            .enable_safe_overflow(true)
-    })?;
-    let predictions = pubsub::<PredictionFrame>(node, prefix, service::PREDICTIONS, |b| {
-        b.max_publishers(2)
-            .max_subscribers(MAX_CLIENTS)
-            .history_size(1)
-            .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(2)
-            .enable_safe_overflow(true)
-    })?;
+    let perception = pubsub::<PerceptionSnapshot>(
+        node,
+        prefix,
+        service::PERCEPTION,
+        PubSubSize {
+            publishers: MAX_PERCEPTION_WRITERS,
+            subscribers: 4,
+            history: 0,
+            buffer: 8,
+        },
+    )?;
+    let predictions = pubsub::<PredictionFrame>(
+        node,
+        prefix,
+        service::PREDICTIONS,
+        PubSubSize {
+            publishers: 2,
+            subscribers: MAX_CLIENTS,
+            history: 1,
+            buffer: 2,
+        },
+    )?;
     let perception_ev = event(node, prefix, service::PERCEPTION, MAX_PERCEPTION_WRITERS, 4)?;
     let frame_ev = event(node, prefix, service::PREDICTIONS, 2, MAX_CLIENTS)?;
 
