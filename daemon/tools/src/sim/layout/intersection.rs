@@ -10,8 +10,8 @@
 use glam::DVec2;
 
 use super::{
-    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, arc_points, dir, interior,
-    line_points,
+    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, VIRTUAL, arc_points, dir,
+    interior, line_points,
 };
 
 pub const NAME: &str = "SIM_Intersection";
@@ -24,7 +24,6 @@ pub const STOP_LINE_BEFORE_END: f64 = 1.0;
 const ARM_NAMES: [&str; 4] = ["E", "N", "W", "S"];
 const CENTRE_LINE: &[(&str, &str)] = &[("subtype", "solid"), ("type", "line_thin")];
 const CURB: &[(&str, &str)] = &[("subtype", "low"), ("type", "curbstone")];
-const VIRTUAL: &[(&str, &str)] = &[("type", "virtual")];
 
 struct Arm {
     u: DVec2,
@@ -41,14 +40,7 @@ struct Arm {
 pub fn build(arm_length: f64) -> Layout {
     let (w, r) = (LANE_WIDTH, JUNCTION_HALF);
     let mut m = Layout::new(NAME);
-    let speed_limit = m.regulatory_element(RegElemDef {
-        tags: vec![
-            ("sign_type", "25mph"),
-            ("subtype", "speed_limit"),
-            ("type", "regulatory_element"),
-        ],
-        members: Vec::new(),
-    });
+    let speed_limit = m.speed_limit("25mph");
     let all_way_stop = m.regulatory_element(RegElemDef {
         tags: vec![("subtype", "all_way_stop"), ("type", "regulatory_element")],
         members: Vec::new(),
@@ -62,15 +54,15 @@ pub fn build(arm_length: f64) -> Layout {
         let inner = CENTER + u * r;
         // Centre line, drawn in the incoming direction (outer -> junction edge).
         let axis_pts = line_points(outer, inner, 5.0);
-        let axis_nodes: Vec<usize> = axis_pts.iter().map(|&p| m.node(p)).collect();
+        let axis_nodes = m.nodes_at(&axis_pts);
         let edge_left = *axis_nodes.last().unwrap_or(&0);
         let axis = m.way(axis_nodes, CENTRE_LINE);
         let in_right_pts = line_points(outer + n * w, inner + n * w, 5.0);
-        let in_right_nodes: Vec<usize> = in_right_pts.iter().map(|&p| m.node(p)).collect();
+        let in_right_nodes = m.nodes_at(&in_right_pts);
         let in_right_end = *in_right_nodes.last().unwrap_or(&0);
         let in_right = m.way(in_right_nodes, CURB);
         let out_right_pts = line_points(inner - n * w, outer - n * w, 5.0);
-        let out_right_nodes: Vec<usize> = out_right_pts.iter().map(|&p| m.node(p)).collect();
+        let out_right_nodes = m.nodes_at(&out_right_pts);
         let out_right_start = out_right_nodes[0];
         let out_right = m.way(out_right_nodes, CURB);
 

@@ -11,6 +11,9 @@ use glam::DVec2;
 /// Where the scenes are centred, like the INTERACTION maps (local UTM metres).
 pub const CENTER: DVec2 = DVec2::new(1000.0, 1000.0);
 
+/// Tags of a way that bounds a lanelet but marks nothing on the road.
+pub const VIRTUAL: &[(&str, &str)] = &[("type", "virtual")];
+
 /// How traffic entering the scene at an entry is controlled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HoldKind {
@@ -99,6 +102,11 @@ impl Layout {
         self.nodes.len() - 1
     }
 
+    /// A new node at each of `pts`, in order.
+    pub fn nodes_at(&mut self, pts: &[DVec2]) -> Vec<usize> {
+        pts.iter().map(|&p| self.node(p)).collect()
+    }
+
     pub fn way(&mut self, nodes: Vec<usize>, tags: &[(&'static str, &'static str)]) -> usize {
         self.ways.push(WayDef {
             nodes,
@@ -143,6 +151,19 @@ impl Layout {
     pub fn regulatory_element(&mut self, r: RegElemDef) -> usize {
         self.regulatory.push(r);
         self.regulatory.len() - 1
+    }
+
+    /// A speed limit (`sign_type` as the INTERACTION maps spell it, e.g. `25mph`); lanelets
+    /// refer to it, it has no members.
+    pub fn speed_limit(&mut self, sign_type: &'static str) -> usize {
+        self.regulatory_element(RegElemDef {
+            tags: vec![
+                ("sign_type", sign_type),
+                ("subtype", "speed_limit"),
+                ("type", "regulatory_element"),
+            ],
+            members: Vec::new(),
+        })
     }
 }
 

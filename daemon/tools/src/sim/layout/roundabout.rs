@@ -11,8 +11,8 @@
 use glam::DVec2;
 
 use super::{
-    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, arc_points, dir, hermite,
-    interior, line_points,
+    CENTER, EntryDef, HoldKind, Layout, MemberRef, RegElemDef, RouteDef, VIRTUAL, arc_points, dir,
+    hermite, interior, line_points,
 };
 
 pub const NAME: &str = "SIM_Roundabout";
@@ -32,20 +32,12 @@ pub const YIELD_LINE_BEFORE_END: f64 = 1.0;
 
 const ARM_NAMES: [&str; 4] = ["E", "N", "W", "S"];
 const CURB: &[(&str, &str)] = &[("subtype", "high"), ("type", "curbstone")];
-const VIRTUAL: &[(&str, &str)] = &[("type", "virtual")];
 
 /// Builds the scene; `arm_length` is the length of each arm's lanes (metres).
 pub fn build(arm_length: f64) -> Layout {
     let (w, hw_ring) = (LANE_WIDTH, RING_WIDTH / 2.0);
     let mut m = Layout::new(NAME);
-    let speed_limit = m.regulatory_element(RegElemDef {
-        tags: vec![
-            ("sign_type", "25mph"),
-            ("subtype", "speed_limit"),
-            ("type", "regulatory_element"),
-        ],
-        members: Vec::new(),
-    });
+    let speed_limit = m.speed_limit("25mph");
 
     // Ring cut points, counter-clockwise: diverge of arm b, then merge of arm b.
     let (de, dm) = (DIVERGE_ANGLE_DEG.to_radians(), MERGE_ANGLE_DEG.to_radians());
@@ -108,8 +100,8 @@ pub fn build(arm_length: f64) -> Layout {
             CENTER + u * ARM_START + n * in_r,
             5.0,
         );
-        let in_left_nodes: Vec<usize> = in_left_pts.iter().map(|&p| m.node(p)).collect();
-        let in_right_nodes: Vec<usize> = in_right_pts.iter().map(|&p| m.node(p)).collect();
+        let in_left_nodes = m.nodes_at(&in_left_pts);
+        let in_right_nodes = m.nodes_at(&in_right_pts);
         let (in_left_end, in_right_end) = (
             *in_left_nodes.last().unwrap_or(&0),
             *in_right_nodes.last().unwrap_or(&0),
@@ -138,8 +130,8 @@ pub fn build(arm_length: f64) -> Layout {
             CENTER + u * far - n * in_r,
             5.0,
         );
-        let out_left_nodes: Vec<usize> = out_left_pts.iter().map(|&p| m.node(p)).collect();
-        let out_right_nodes: Vec<usize> = out_right_pts.iter().map(|&p| m.node(p)).collect();
+        let out_left_nodes = m.nodes_at(&out_left_pts);
+        let out_right_nodes = m.nodes_at(&out_right_pts);
         let (out_left_start, out_right_start) = (out_left_nodes[0], out_right_nodes[0]);
         let out_left = m.way(out_left_nodes, CURB);
         let out_right = m.way(out_right_nodes, CURB);
