@@ -3,7 +3,7 @@
 
 use glam::DVec2;
 
-use hatn_core::data::Recording;
+use hatn_core::data::{Recording, TrackPoint};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Collision {
@@ -47,26 +47,22 @@ pub fn collisions(rec: &Recording) -> Vec<Collision> {
 
 /// Largest |dv/dt| over consecutive recorded frames of any track (m/s²).
 pub fn max_acceleration(rec: &Recording) -> f64 {
-    let mut worst: f64 = 0.0;
-    for t in &rec.tracks {
-        for w in t.points.windows(2) {
-            let dt = (w[1].timestamp_ms - w[0].timestamp_ms) as f64 / 1000.0;
-            if dt > 0.0 {
-                worst = worst.max((w[1].vel - w[0].vel).length() / dt);
-            }
-        }
-    }
-    worst
+    max_rate(rec, |a, b| (b.vel - a.vel).length())
 }
 
 /// Largest |a| along the heading (speed change per time) over consecutive frames (m/s²).
 pub fn max_longitudinal_acceleration(rec: &Recording) -> f64 {
+    max_rate(rec, |a, b| (b.vel.length() - a.vel.length()).abs())
+}
+
+/// Largest `change(a, b) / dt` over consecutive recorded frames `a`, `b` of any track.
+fn max_rate(rec: &Recording, change: impl Fn(&TrackPoint, &TrackPoint) -> f64) -> f64 {
     let mut worst: f64 = 0.0;
     for t in &rec.tracks {
         for w in t.points.windows(2) {
             let dt = (w[1].timestamp_ms - w[0].timestamp_ms) as f64 / 1000.0;
             if dt > 0.0 {
-                worst = worst.max((w[1].vel.length() - w[0].vel.length()).abs() / dt);
+                worst = worst.max(change(&w[0], &w[1]) / dt);
             }
         }
     }
