@@ -214,6 +214,14 @@ pub fn client_config(prefix: &str) -> ClientConfig {
     }
 }
 
+/// A fresh hatnd under a prefix of its own (named after `test`), and a client connected to it.
+pub fn serving(test: &str) -> (Daemon, Client) {
+    let prefix = unique_prefix(test);
+    let daemon = Daemon::start(&prefix);
+    let client = connect(&prefix);
+    (daemon, client)
+}
+
 pub fn connect(prefix: &str) -> Client {
     quiet_iceoryx();
     Client::connect(&client_config(prefix)).expect("connecting to hatnd")

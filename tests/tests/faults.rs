@@ -56,9 +56,7 @@ fn wait_heartbeat(
 #[test]
 fn heartbeats_keep_coming_while_no_perception_arrives_under_load() {
     let _busy = Busy::start(2);
-    let prefix = unique_prefix("idle");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("idle");
     let (beats, worst) = heartbeat_gaps(&mut c, Duration::from_secs(5));
     eprintln!("idle 5 s under load: {beats} heartbeats, worst gap {worst:?}");
     // 100 ms period: about 50. A hung loop sends none.
@@ -95,9 +93,7 @@ fn a_writer_that_never_notifies_gets_every_snapshot_answered_under_load() {
 
 #[test]
 fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
-    let prefix = unique_prefix("repeat");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (_d, mut c) = serving("repeat");
     warm_up(&mut c, 12, 6);
     // Perception stalls and republishes its last snapshot with the same stamp.
     let mut stalled = traffic(12, 6);
@@ -120,9 +116,7 @@ fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
 
 #[test]
 fn one_snapshot_stamped_far_ahead_costs_only_itself() {
-    let prefix = unique_prefix("future");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (_d, mut c) = serving("future");
     warm_up(&mut c, 10, 4);
     let mut wild = traffic(11, 4);
     wild.stamp_ns = u64::MAX / 2;
@@ -141,9 +135,7 @@ fn one_snapshot_stamped_far_ahead_costs_only_itself() {
 
 #[test]
 fn a_teleport_or_a_reused_id_restarts_the_track() {
-    let prefix = unique_prefix("teleport");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (_d, mut c) = serving("teleport");
     warm_up(&mut c, 5, 3);
     let mut s = traffic(6, 3);
     s.agents[1].x += 50.0;
@@ -155,9 +147,7 @@ fn a_teleport_or_a_reused_id_restarts_the_track() {
 
 #[test]
 fn the_valid_copy_of_a_duplicated_id_is_kept() {
-    let prefix = unique_prefix("dupid");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (_d, mut c) = serving("dupid");
     let mut bad = car(9, f32::NAN, 10.0);
     bad.y = 27.0;
     let good = car(9, 1.0, 10.0);
@@ -169,9 +159,7 @@ fn the_valid_copy_of_a_duplicated_id_is_kept() {
 
 #[test]
 fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
-    let prefix = unique_prefix("stall");
-    let d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (d, mut c) = serving("stall");
     warm_up(&mut c, 5, 4);
     let ticks_before = wait_heartbeat(&mut c, |h| h.last_source_seq == 5).ticks;
     // The daemon stalls while perception goes on at 10 Hz.
@@ -250,9 +238,7 @@ fn two_daemons_started_at_the_same_moment_one_serves() {
 
 #[test]
 fn a_frame_of_a_stopped_daemon_turns_stale_by_its_heartbeat() {
-    let prefix = unique_prefix("silence");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("silence");
     assert_eq!(round_trip(&mut c, &traffic(1, 2)), Some(true));
     d.pause();
     std::thread::sleep(c.config().heartbeat_timeout + Duration::from_millis(200));

@@ -17,9 +17,7 @@ use iceoryx2::prelude::*;
 
 #[test]
 fn serves_round_trips_and_stops_cleanly_on_sigterm() {
-    let prefix = unique_prefix("basic");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("basic");
     for seq in 1..=5 {
         assert_eq!(
             round_trip(&mut c, &traffic(seq, 8)),
@@ -236,9 +234,7 @@ fn fill_garbage(bytes: &mut [u8], seed: &mut u64) {
 
 #[test]
 fn bad_input_is_rejected_or_flagged_and_the_daemon_keeps_serving() {
-    let prefix = unique_prefix("badinput");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("badinput");
     let mut seq = 1u64;
     assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
 
