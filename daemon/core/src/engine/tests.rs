@@ -157,14 +157,19 @@ fn fleet(k: u64, n: u32) -> Vec<AgentState> {
         .collect()
 }
 
+/// Steps `1..=last` of [`fleet`] with `n` cars, each accepted: histories to build on.
+fn warm_up(e: &mut Engine, out: &mut PredictionFrame, last: u64, n: u32) {
+    for k in 1..=last {
+        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, n)), out)
+            .unwrap();
+    }
+}
+
 #[test]
 fn a_stalled_perception_repeating_its_stamp_wipes_nothing() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=12 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 5)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 12, 5);
     // Stalled: the same snapshot again and again.
     for _ in 0..50 {
         let err = e
@@ -183,10 +188,7 @@ fn a_stalled_perception_repeating_its_stamp_wipes_nothing() {
 fn one_snapshot_stamped_far_ahead_costs_nothing_but_itself() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=10 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 4)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 10, 4);
     let err = e
         .tick(&snapshot(11, 3_600_000 * TICK_NS, &fleet(11, 4)), &mut out)
         .unwrap_err();
@@ -205,10 +207,7 @@ fn one_snapshot_stamped_far_ahead_costs_nothing_but_itself() {
 fn a_teleport_or_a_reused_id_starts_a_new_track() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=5 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 3)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 5, 3);
     let mut agents = fleet(6, 3);
     // Car 1 jumps 40 m; car 2's id now names a pedestrian elsewhere.
     agents[0].x += 40.0;
