@@ -56,9 +56,7 @@ fn wait_heartbeat(
 #[test]
 fn heartbeats_keep_coming_while_no_perception_arrives_under_load() {
     let _busy = Busy::start(2);
-    let prefix = unique_prefix("idle");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("idle");
     let (beats, worst) = heartbeat_gaps(&mut c, Duration::from_secs(5));
     eprintln!("idle 5 s under load: {beats} heartbeats, worst gap {worst:?}");
     // 100 ms period: about 50. A hung loop sends none.
@@ -95,12 +93,8 @@ fn a_writer_that_never_notifies_gets_every_snapshot_answered_under_load() {
 
 #[test]
 fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
-    let prefix = unique_prefix("repeat");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
-    for seq in 1..=12 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 6)), Some(true));
-    }
+    let (_d, mut c) = serving("repeat");
+    warm_up(&mut c, 12, 6);
     // Perception stalls and republishes its last snapshot with the same stamp.
     let mut stalled = traffic(12, 6);
     for k in 0..20 {
@@ -111,27 +105,19 @@ fn a_stalled_perception_repeating_its_stamp_wipes_no_track() {
     wait_heartbeat(&mut c, |h| h.duplicate_snapshots == 20);
     let mut s = traffic(13, 6);
     s.seq = 200;
-    c.publish(&s).unwrap();
-    let (frame, fresh) = answer_to(&mut c, 200, Duration::from_secs(5)).unwrap();
+    let (frame, fresh) = exchange(&mut c, &s).unwrap();
     assert!(fresh);
     let hb = wait_heartbeat(&mut c, |h| h.last_source_seq == 200);
     assert_eq!(hb.tracked_agents, 6);
     assert_eq!(hb.rejected_snapshots, 0);
     // The histories survived: 13 steps, no longer a short history.
-    for a in frame.agents() {
-        assert!(a.is_predicted());
-        assert_eq!(a.status & status::SHORT_HISTORY, 0, "track {}", a.track_id);
-    }
+    assert_full_histories(&frame);
 }
 
 #[test]
 fn one_snapshot_stamped_far_ahead_costs_only_itself() {
-    let prefix = unique_prefix("future");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
-    for seq in 1..=10 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
-    }
+    let (_d, mut c) = serving("future");
+    warm_up(&mut c, 10, 4);
     let mut wild = traffic(11, 4);
     wild.stamp_ns = u64::MAX / 2;
     c.publish(&wild).unwrap();
@@ -139,32 +125,21 @@ fn one_snapshot_stamped_far_ahead_costs_only_itself() {
     for seq in 12..=21 {
         let mut s = traffic(seq - 1, 4);
         s.seq = seq;
-        c.publish(&s).unwrap();
-        let (frame, fresh) = answer_to(&mut c, seq, Duration::from_secs(5))
+        let (frame, fresh) = exchange(&mut c, &s)
             .unwrap_or_else(|| panic!("real snapshot {seq} rejected after a wild stamp"));
         assert!(fresh);
-        assert!(
-            frame
-                .agents()
-                .iter()
-                .all(|a| a.status & status::SHORT_HISTORY == 0)
-        );
+        assert_full_histories(&frame);
     }
     assert_eq!(c.last_heartbeat().unwrap().rejected_snapshots, 1);
 }
 
 #[test]
 fn a_teleport_or_a_reused_id_restarts_the_track() {
-    let prefix = unique_prefix("teleport");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
-    for seq in 1..=5 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 3)), Some(true));
-    }
+    let (_d, mut c) = serving("teleport");
+    warm_up(&mut c, 5, 3);
     let mut s = traffic(6, 3);
     s.agents[1].x += 50.0;
-    c.publish(&s).unwrap();
-    let (frame, _) = answer_to(&mut c, 6, Duration::from_secs(5)).unwrap();
+    let (frame, _) = exchange(&mut c, &s).unwrap();
     assert_ne!(frame.get(1).unwrap().status & status::TRACK_RESTARTED, 0);
     assert_eq!(frame.get(0).unwrap().status & status::TRACK_RESTARTED, 0);
     assert!(frame.get(1).unwrap().is_predicted());
@@ -172,15 +147,11 @@ fn a_teleport_or_a_reused_id_restarts_the_track() {
 
 #[test]
 fn the_valid_copy_of_a_duplicated_id_is_kept() {
-    let prefix = unique_prefix("dupid");
-    let _d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (_d, mut c) = serving("dupid");
     let mut bad = car(9, f32::NAN, 10.0);
     bad.y = 27.0;
     let good = car(9, 1.0, 10.0);
-    let s = snapshot(1, &[bad, good]);
-    c.publish(&s).unwrap();
-    let (frame, _) = answer_to(&mut c, 1, Duration::from_secs(5)).unwrap();
+    let (frame, _) = exchange(&mut c, &snapshot(1, &[bad, good])).unwrap();
     assert_ne!(frame.agents[0].status & status::REJECTED_ANY, 0);
     assert!(frame.agents[1].is_predicted());
     assert!((frame.agents[1].modes[0].points[0][0] - 2.0).abs() < 1e-3);
@@ -188,35 +159,17 @@ fn the_valid_copy_of_a_duplicated_id_is_kept() {
 
 #[test]
 fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
-    let prefix = unique_prefix("stall");
-    let d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
-    for seq in 1..=5 {
-        assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
-    }
+    let (d, mut c) = serving("stall");
+    warm_up(&mut c, 5, 4);
     let ticks_before = wait_heartbeat(&mut c, |h| h.last_source_seq == 5).ticks;
-    // The daemon stalls (stopped, as a starved or swapped-out process is) while perception
-    // goes on at 10 Hz.
-    let pid = d.pid().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    // The daemon stalls while perception goes on at 10 Hz.
+    d.pause();
     for seq in 6..=10 {
         c.publish(&traffic(seq, 4)).unwrap();
         std::thread::sleep(Duration::from_millis(100));
     }
     std::thread::sleep(Duration::from_millis(300));
-    assert!(
-        Command::new("kill")
-            .args(["-CONT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.resume();
     let (frame, _) = answer_to(&mut c, 10, Duration::from_secs(5)).unwrap();
     assert!(
         frame.input_wait_ns >= 500_000_000,
@@ -235,17 +188,9 @@ fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
         f.freshness()
     );
     // Perception goes on: fresh again at once, on histories that saw every step.
-    let (frame, fresh) = {
-        c.publish(&traffic(11, 4)).unwrap();
-        answer_to(&mut c, 11, Duration::from_secs(5)).unwrap()
-    };
+    let (frame, fresh) = exchange(&mut c, &traffic(11, 4)).unwrap();
     assert!(fresh);
-    assert!(
-        frame
-            .agents()
-            .iter()
-            .all(|a| a.status & status::SHORT_HISTORY == 0)
-    );
+    assert_full_histories(&frame);
 }
 
 #[test]
@@ -293,31 +238,16 @@ fn two_daemons_started_at_the_same_moment_one_serves() {
 
 #[test]
 fn a_frame_of_a_stopped_daemon_turns_stale_by_its_heartbeat() {
-    let prefix = unique_prefix("silence");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("silence");
     assert_eq!(round_trip(&mut c, &traffic(1, 2)), Some(true));
-    let pid = d.pid().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-STOP", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.pause();
     std::thread::sleep(c.config().heartbeat_timeout + Duration::from_millis(200));
     let f = c.latest().unwrap().unwrap();
     assert!(matches!(
         f.freshness(),
         Freshness::Stale(StaleReason::DaemonSilent { .. })
     ));
-    assert!(
-        Command::new("kill")
-            .args(["-CONT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    d.resume();
     assert!(d.alive());
 }
 

@@ -17,9 +17,7 @@ use iceoryx2::prelude::*;
 
 #[test]
 fn serves_round_trips_and_stops_cleanly_on_sigterm() {
-    let prefix = unique_prefix("basic");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("basic");
     for seq in 1..=5 {
         assert_eq!(
             round_trip(&mut c, &traffic(seq, 8)),
@@ -219,19 +217,10 @@ fn wait_handled(c: &mut hatn_client::Client, before: u64) {
 
 /// Publishes `snap` and returns a copy of the frame answering it.
 fn frame_for(c: &mut hatn_client::Client, snap: &PerceptionSnapshot) -> Box<PredictionFrame> {
-    c.publish(snap).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < deadline {
-        if let Some(f) = c.wait_next(Duration::from_millis(200)).unwrap()
-            && f.source_seq == snap.seq
-        {
-            // SAFETY: PredictionFrame is plain old data; copied to the heap, not the stack.
-            let mut b: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
-            unsafe { std::ptr::copy_nonoverlapping(f.frame(), &mut *b, 1) };
-            return b;
-        }
+    match exchange(c, snap) {
+        Some((frame, _)) => frame,
+        None => panic!("no frame for snapshot {}", snap.seq),
     }
-    panic!("no frame for snapshot {}", snap.seq);
 }
 
 fn fill_garbage(bytes: &mut [u8], seed: &mut u64) {
@@ -245,9 +234,7 @@ fn fill_garbage(bytes: &mut [u8], seed: &mut u64) {
 
 #[test]
 fn bad_input_is_rejected_or_flagged_and_the_daemon_keeps_serving() {
-    let prefix = unique_prefix("badinput");
-    let mut d = Daemon::start(&prefix);
-    let mut c = connect(&prefix);
+    let (mut d, mut c) = serving("badinput");
     let mut seq = 1u64;
     assert_eq!(round_trip(&mut c, &traffic(seq, 4)), Some(true));
 

@@ -1,41 +1,14 @@
 use super::*;
+use hatn_e2e::{TICK_NS, frame, snapshot_at as snapshot};
 use hatn_types::{AgentState, DT_S, NO_ROUTE, T_F};
 
-fn snapshot(seq: u64, stamp_ns: u64, agents: &[AgentState]) -> Box<PerceptionSnapshot> {
-    let mut s = Box::new(PerceptionSnapshot {
-        layout_version: LAYOUT_VERSION,
-        len: 0,
-        seq,
-        stamp_ns,
-        agents: [AgentState::default(); MAX_AGENTS],
-    });
-    for a in agents {
-        assert!(s.push(*a));
-    }
-    s
-}
-
-fn frame() -> Box<PredictionFrame> {
-    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
-    unsafe { Box::<PredictionFrame>::new_zeroed().assume_init() }
-}
-
+/// The e2e fixture's car, on y = 0 (it puts every id on a lane of its own).
 fn car(id: u32, x: f32, vx: f32) -> AgentState {
     AgentState {
-        track_id: id,
-        kind: 1,
-        x,
         y: 0.0,
-        vx,
-        vy: 0.0,
-        yaw: 0.0,
-        length: 4.5,
-        width: 1.8,
-        ..Default::default()
+        ..hatn_e2e::car(id, x, vx)
     }
 }
-
-const TICK_NS: u64 = 100_000_000;
 
 fn engine(threads: usize) -> Engine {
     let cfg = EngineConfig {
@@ -184,14 +157,19 @@ fn fleet(k: u64, n: u32) -> Vec<AgentState> {
         .collect()
 }
 
+/// Steps `1..=last` of [`fleet`] with `n` cars, each accepted: histories to build on.
+fn warm_up(e: &mut Engine, out: &mut PredictionFrame, last: u64, n: u32) {
+    for k in 1..=last {
+        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, n)), out)
+            .unwrap();
+    }
+}
+
 #[test]
 fn a_stalled_perception_repeating_its_stamp_wipes_nothing() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=12 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 5)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 12, 5);
     // Stalled: the same snapshot again and again.
     for _ in 0..50 {
         let err = e
@@ -210,10 +188,7 @@ fn a_stalled_perception_repeating_its_stamp_wipes_nothing() {
 fn one_snapshot_stamped_far_ahead_costs_nothing_but_itself() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=10 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 4)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 10, 4);
     let err = e
         .tick(&snapshot(11, 3_600_000 * TICK_NS, &fleet(11, 4)), &mut out)
         .unwrap_err();
@@ -232,10 +207,7 @@ fn one_snapshot_stamped_far_ahead_costs_nothing_but_itself() {
 fn a_teleport_or_a_reused_id_starts_a_new_track() {
     let mut e = engine(1);
     let mut out = frame();
-    for k in 1..=5 {
-        e.tick(&snapshot(k, k * TICK_NS, &fleet(k, 3)), &mut out)
-            .unwrap();
-    }
+    warm_up(&mut e, &mut out, 5, 3);
     let mut agents = fleet(6, 3);
     // Car 1 jumps 40 m; car 2's id now names a pedestrian elsewhere.
     agents[0].x += 40.0;
@@ -355,8 +327,8 @@ impl Predictor for CountingCv {
     fn parallel_min_agents(&self) -> usize {
         2
     }
-    fn predict(&self, scene: &Scene<'_>, i: usize, n: &mut u32, out: &mut AgentPrediction) {
-        ConstantVelocity::default().predict(scene, i, &mut (), out);
+    fn predict(&self, view: &TickView<'_>, i: usize, n: &mut u32, out: &mut AgentPrediction) {
+        ConstantVelocity::default().predict(view, i, &mut (), out);
         *n += 1;
         out.goal_distance_m = *n as f32;
     }

@@ -1,11 +1,18 @@
-//! A synthetic scene as the simulator authors it: the OSM primitives (nodes, ways, lanelets,
-//! regulatory elements) that [`super::osm_writer`] writes, plus what traffic needs (entries,
-//! routes, hold lines). Everything is in the local map frame (metres); ids are indices.
+//! A synthetic scene's layout as the simulator authors it: the OSM primitives (nodes, ways,
+//! lanelets, regulatory elements) that [`super::osm_writer`] writes, plus what traffic needs
+//! (entries, routes, hold lines). Everything is in the local map frame (metres); ids are
+//! indices. One submodule per scene builds its [`Layout`].
+
+pub mod intersection;
+pub mod roundabout;
 
 use glam::DVec2;
 
 /// Where the scenes are centred, like the INTERACTION maps (local UTM metres).
 pub const CENTER: DVec2 = DVec2::new(1000.0, 1000.0);
+
+/// Tags of a way that bounds a lanelet but marks nothing on the road.
+pub const VIRTUAL: &[(&str, &str)] = &[("type", "virtual")];
 
 /// How traffic entering the scene at an entry is controlled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,7 +38,7 @@ pub struct LaneletDef {
     pub right: usize,
     /// In the direction of travel, finely sampled.
     pub centerline: Vec<DVec2>,
-    /// Indices into [`SceneMap::regulatory`].
+    /// Indices into [`Layout::regulatory`].
     pub regulatory: Vec<usize>,
 }
 
@@ -70,8 +77,9 @@ pub struct RouteDef {
     pub label: String,
 }
 
+/// Everything [`super::osm_writer`] and [`super::Network`] need of one synthetic scene.
 #[derive(Debug, Clone, Default)]
-pub struct SceneMap {
+pub struct Layout {
     pub name: String,
     pub nodes: Vec<DVec2>,
     pub ways: Vec<WayDef>,
@@ -81,7 +89,7 @@ pub struct SceneMap {
     pub routes: Vec<RouteDef>,
 }
 
-impl SceneMap {
+impl Layout {
     pub fn new(name: &str) -> Self {
         Self {
             name: name.to_owned(),
@@ -92,6 +100,11 @@ impl SceneMap {
     pub fn node(&mut self, p: DVec2) -> usize {
         self.nodes.push(p);
         self.nodes.len() - 1
+    }
+
+    /// A new node at each of `pts`, in order.
+    pub fn nodes_at(&mut self, pts: &[DVec2]) -> Vec<usize> {
+        pts.iter().map(|&p| self.node(p)).collect()
     }
 
     pub fn way(&mut self, nodes: Vec<usize>, tags: &[(&'static str, &'static str)]) -> usize {
@@ -138,6 +151,19 @@ impl SceneMap {
     pub fn regulatory_element(&mut self, r: RegElemDef) -> usize {
         self.regulatory.push(r);
         self.regulatory.len() - 1
+    }
+
+    /// A speed limit (`sign_type` as the INTERACTION maps spell it, e.g. `25mph`); lanelets
+    /// refer to it, it has no members.
+    pub fn speed_limit(&mut self, sign_type: &'static str) -> usize {
+        self.regulatory_element(RegElemDef {
+            tags: vec![
+                ("sign_type", sign_type),
+                ("subtype", "speed_limit"),
+                ("type", "regulatory_element"),
+            ],
+            members: Vec::new(),
+        })
     }
 }
 
