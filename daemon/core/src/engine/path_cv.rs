@@ -1,9 +1,8 @@
 //! The route-aware kinematic predictor served with a map: one mode per inferred path.
 //!
-//! In [`Predictor::prepare`] (one thread, once per tick) each vehicle's routes are inferred
-//! from its history ring with the same code `hatn eval --route inferred` uses
-//! ([`crate::scene::routes`]) and merged into at most `MAX_MODES` modes, stored per track slot
-//! in arrays sized once. [`Predictor::predict`] (possibly on two threads) writes each mode with
+//! In [`Predictor::predict`] (on either of the tick's two threads) each vehicle's routes are
+//! inferred from its history ring with the same code `hatn eval --route inferred` uses
+//! ([`crate::scene::routes`]), merged into at most `MAX_MODES` modes, and each mode written with
 //! [`crate::engine::path_follow::follow_path`], the function `hatn eval`'s `path_cv` column
 //! scores. Statuses:
 //! - a mode along a path: `ROUTE_INFERRED` (no `KINEMATIC_FALLBACK`: it uses the map; no
@@ -18,13 +17,15 @@ use hatn_types::{AgentPrediction, DT_S, T_F, T_H, status};
 
 use super::path_follow::{DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan};
 use super::predictor::{ConstantVelocity, Predictor, TickView};
+use super::tracks::TrackedAgent;
+use crate::map::Map;
 use crate::scene::routes::{ROUTE_HISTORY, RouteInference, RouteObs};
 
 /// Oldest history point route inference looks at: the `ROUTE_HISTORY` steps of a 10 Hz track
 /// (with half a step of slack), so a track with gaps is judged on its recent past only.
 const MAX_OBS_AGE_NS: u64 = ROUTE_HISTORY as u64 * 100_000_000 - 50_000_000;
 
-/// What `prepare` decided for one track slot this tick.
+/// What route inference decided for one vehicle this tick.
 #[derive(Debug, Clone, Copy, Default)]
 struct SlotPlan {
     speed: f64,
@@ -41,10 +42,6 @@ pub struct PathCv {
     /// Velocity source and uncertainty band (shared with the fallback).
     pub cv: ConstantVelocity,
     pub lateral: Lateral,
-    scratch: RouteInference,
-    obs: [RouteObs; ROUTE_HISTORY],
-    /// One per track slot (sized on the first tick).
-    plans: Vec<SlotPlan>,
 }
 
 impl Default for PathCv {
@@ -55,13 +52,41 @@ impl Default for PathCv {
 
 impl PathCv {
     pub fn new(cv: ConstantVelocity, lateral: Lateral) -> Self {
-        Self {
-            cv,
-            lateral,
-            scratch: RouteInference::default(),
-            obs: [RouteObs::default(); ROUTE_HISTORY],
-            plans: Vec::new(),
+        Self { cv, lateral }
+    }
+
+    /// Infers `track`'s routes from its history ring. The scratch is a few hundred bytes of
+    /// fixed arrays on the stack, so this runs on whichever thread predicts the vehicle.
+    fn plan(&self, map: &Map, track: &TrackedAgent) -> SlotPlan {
+        let mut p = SlotPlan::default();
+        // Non-vehicles and single points get plain CV, whose own bits say why.
+        if !track.agent_kind().is_vehicle() || track.history.len() < 2 {
+            return p;
         }
+        let (Some((_, vel)), Some(now)) = (self.cv.motion(track), track.history.latest()) else {
+            return p;
+        };
+        let mut obs = [RouteObs::default(); ROUTE_HISTORY];
+        let n = track
+            .history
+            .iter_back()
+            .take(ROUTE_HISTORY)
+            .take_while(|h| now.stamp_ns.saturating_sub(h.stamp_ns) <= MAX_OBS_AGE_NS)
+            .count();
+        for (k, h) in track.history.iter_back().take(n).enumerate() {
+            obs[n - 1 - k] = RouteObs {
+                t_s: -((now.stamp_ns - h.stamp_ns) as f64 / 1e9),
+                pos: h.pos,
+                yaw: h.yaw,
+            };
+        }
+        p.speed = vel.length();
+        p.now = Some(Motion { pos: now.pos, vel });
+        p.plan = plan(map, &obs[..n], p.speed, &mut RouteInference::default());
+        if p.plan.n == 0 {
+            p.fallback_status = status::OFF_MAP;
+        }
+        p
     }
 }
 
@@ -72,51 +97,9 @@ impl Predictor for PathCv {
         "path-cv"
     }
 
-    fn prepare(&mut self, view: &TickView<'_>) {
-        if self.plans.len() < view.tracks.len() {
-            // Warm-up only: the engine's slot table never grows.
-            self.plans.resize(view.tracks.len(), SlotPlan::default());
-        }
-        for a in view.agents {
-            let track = &view.tracks[a.slot as usize];
-            let p = &mut self.plans[a.slot as usize];
-            p.plan.n = 0;
-            p.fallback_status = 0;
-            p.now = None;
-            // Non-vehicles and single points get plain CV, whose own bits say why.
-            if !track.agent_kind().is_vehicle() || track.history.len() < 2 {
-                continue;
-            }
-            let (Some(map), Some((_, vel)), Some(now)) =
-                (view.map, self.cv.motion(track), track.history.latest())
-            else {
-                continue;
-            };
-            let n = track
-                .history
-                .iter_back()
-                .take(ROUTE_HISTORY)
-                .take_while(|h| now.stamp_ns.saturating_sub(h.stamp_ns) <= MAX_OBS_AGE_NS)
-                .count();
-            for (k, h) in track.history.iter_back().take(n).enumerate() {
-                self.obs[n - 1 - k] = RouteObs {
-                    t_s: -((now.stamp_ns - h.stamp_ns) as f64 / 1e9),
-                    pos: h.pos,
-                    yaw: h.yaw,
-                };
-            }
-            p.speed = vel.length();
-            p.now = Some(Motion { pos: now.pos, vel });
-            p.plan = plan(map, &self.obs[..n], p.speed, &mut self.scratch);
-            if p.plan.n == 0 {
-                p.fallback_status = status::OFF_MAP;
-            }
-        }
-    }
-
     fn predict(&self, view: &TickView<'_>, agent: usize, _: &mut (), out: &mut AgentPrediction) {
         let track = view.track(agent);
-        let sp = self.plans.get(view.agents[agent].slot as usize);
+        let sp = view.map.map(|map| self.plan(map, track));
         let (Some(map), Some(sp), Some(now)) = (
             view.map,
             sp.filter(|sp| sp.plan.n > 0),
