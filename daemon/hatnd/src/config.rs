@@ -9,6 +9,7 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
 use hatn_core::engine::{EngineConfig, Limits};
+use hatn_core::map::Origin;
 
 /// Every setting, all optional: unset means "take it from the next layer".
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize, clap::Args)]
@@ -22,6 +23,10 @@ pub struct Settings {
     /// fallback
     #[arg(long)]
     pub map: Option<PathBuf>,
+    /// Projection origin of the map, LAT,LON in degrees, as Lanelet2's UtmProjector takes it
+    /// [default: the map's own; lat/lon (0, 0) for maps drawn around it, as INTERACTION's]
+    #[arg(long, value_name = "LAT,LON")]
+    pub origin: Option<String>,
     /// Directory of a trained model; without it hatnd serves constant speed along inferred
     /// paths (constant velocity without --map)
     #[arg(long)]
@@ -122,6 +127,7 @@ impl Settings {
         Settings {
             prefix: self.prefix.or(lower.prefix),
             map: self.map.or(lower.map),
+            origin: self.origin.or(lower.origin),
             model: self.model.or(lower.model),
             heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
             poll_ms: self.poll_ms.or(lower.poll_ms),
@@ -147,6 +153,7 @@ impl Settings {
 pub struct ServiceConfig {
     pub prefix: String,
     pub map: Option<PathBuf>,
+    pub origin: Origin,
     pub model: Option<PathBuf>,
     pub heartbeat_ms: u64,
     pub poll_ms: u64,
@@ -165,6 +172,10 @@ impl ServiceConfig {
                 .prefix
                 .unwrap_or_else(|| hatn_types::service::DEFAULT_PREFIX.to_owned()),
             map: s.map,
+            origin: match &s.origin {
+                Some(o) => o.parse().map_err(|e| anyhow::anyhow!("origin: {e}"))?,
+                None => Origin::Auto,
+            },
             model: s.model,
             heartbeat_ms: s.heartbeat_ms.unwrap_or(100),
             poll_ms: s.poll_ms.unwrap_or(20),
@@ -290,6 +301,23 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("threads"), "{e}");
+    }
+
+    #[test]
+    fn the_origin_is_a_setting() {
+        let c = ServiceConfig::resolve(Settings::from_toml("origin = \"48.137, 11.575\"").unwrap())
+            .unwrap();
+        assert_eq!(c.origin, Origin::LatLon(48.137, 11.575));
+        assert_eq!(
+            ServiceConfig::resolve(Settings::default()).unwrap().origin,
+            Origin::Auto
+        );
+        let e = ServiceConfig::resolve(Settings {
+            origin: Some("north".into()),
+            ..Settings::default()
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("origin"), "{e:#}");
     }
 
     #[test]

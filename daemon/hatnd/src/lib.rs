@@ -45,7 +45,7 @@ pub struct Loaded {
 pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
     let map = match &config.map {
         Some(path) => {
-            let m = Map::load(path).context("loading the map")?;
+            let m = Map::load_with(path, config.origin).context("loading the map")?;
             tracing::info!(
                 map = %m.name,
                 lanelets = m.lanelets.len(),

@@ -85,6 +85,31 @@ pub enum Origin {
     LatLon(f64, f64),
 }
 
+impl std::str::FromStr for Origin {
+    type Err = String;
+
+    /// `LAT,LON` in degrees, as `--origin` takes it.
+    fn from_str(v: &str) -> Result<Self, String> {
+        let (lat, lon) = v
+            .split_once(',')
+            .ok_or_else(|| format!("expected LAT,LON in degrees, got {v:?}"))?;
+        let num = |x: &str, what: &str, max: f64| -> Result<f64, String> {
+            let n: f64 = x
+                .trim()
+                .parse()
+                .map_err(|_| format!("{what} {x:?} is not a number"))?;
+            if !n.is_finite() || n.abs() > max {
+                return Err(format!("{what} {n} is outside +-{max} degrees"));
+            }
+            Ok(n)
+        };
+        Ok(Origin::LatLon(
+            num(lat, "latitude", 90.0)?,
+            num(lon, "longitude", 180.0)?,
+        ))
+    }
+}
+
 /// Nodes within this many degrees of lat/lon (0, 0) mark the INTERACTION convention: the maps
 /// are drawn in metres around (0, 0) and their recordings are in that frame (no real road lies
 /// within 100 km of (0, 0), in the Gulf of Guinea).

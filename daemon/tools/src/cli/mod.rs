@@ -38,23 +38,7 @@ pub enum Command {
 
 /// `--origin LAT,LON` (degrees): the projection origin of a map, instead of the map's own.
 pub fn parse_origin(v: &str) -> Result<hatn_core::map::Origin, String> {
-    let (lat, lon) = v
-        .split_once(',')
-        .ok_or_else(|| format!("expected LAT,LON in degrees, got {v:?}"))?;
-    let num = |x: &str, what: &str, max: f64| -> Result<f64, String> {
-        let n: f64 = x
-            .trim()
-            .parse()
-            .map_err(|_| format!("{what} {x:?} is not a number"))?;
-        if !n.is_finite() || n.abs() > max {
-            return Err(format!("{what} {n} is outside +-{max} degrees"));
-        }
-        Ok(n)
-    };
-    Ok(hatn_core::map::Origin::LatLon(
-        num(lat, "latitude", 90.0)?,
-        num(lon, "longitude", 180.0)?,
-    ))
+    v.parse()
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
