@@ -4,11 +4,13 @@
 //! Nodes: node 0 is the reference DIA, the ego's front DIA (front boundary: the leader's rear
 //! bumper, else the next stop line ahead, else the end of the ego's path; rear boundary: the
 //! ego's front bumper). Then, for each active conflict (the decisive one first, see
-//! [`EgoScene::decisive`], the others in order along the ego's path), the DIAs of that lane:
-//! `A_0` from the other path's end to the first vehicle's front bumper, `A_i` from vehicle i's
-//! rear bumper to vehicle i+1's front bumper, and `A_k` from the last vehicle's rear bumper to
-//! the other path's start. The boundary identities are fixed at time t; their past states give
-//! the T_H steps (a step is masked where a boundary vehicle was not observed).
+//! [`EgoScene::decisive`], the others in order along the ego's path), the DIAs of that lane as
+//! the next nodes, in order: from the other path's end to the first vehicle's front bumper,
+//! from each vehicle's rear bumper to the next one's front bumper, and from the last vehicle's
+//! rear bumper to the other path's start. A DIA is named by its node index everywhere (labels,
+//! tensors, pictures): `A0` is the reference DIA, `An` node n. The boundary identities are
+//! fixed at time t; their past states give the T_H steps (a step is masked where a boundary
+//! vehicle was not observed).
 //!
 //! Features per node and step (Frenet, metres, m/s, radians): `d_f, d_r` the distances of the
 //! front and rear boundary to the node's conflict point along their path (positive before it),
@@ -20,9 +22,11 @@
 //! Insertion label (future): the order of arrival of centres at the decisive conflict point,
 //! from the rest of the recording (tracks usually continue past T_F); where a track ends first,
 //! its arrival is extrapolated at its mean speed along its path over its last second (at least
-//! 0.5 m/s) and the label is flagged as extrapolated. With n vehicles of that lane arriving
-//! before the ego, the label is `A_n`; arriving after all of them means the ego keeps its own
-//! slot and yields, which is the reference DIA (node 0), as in the paper's case study.
+//! 0.5 m/s) and the label is flagged as extrapolated. With m vehicles of that lane arriving
+//! before the ego, the label is the lane's gap behind the m-th of them (for m = 0 its first
+//! node, ahead of every vehicle); arriving after all of them means the ego keeps its own slot
+//! and yields, which is the reference DIA `A0`, as in the paper's case study. So the lane's
+//! last gap, behind its last vehicle, is never a label.
 //! Goal label of a node: the 3 s travelled distance along its path of its rear-boundary vehicle
 //! (for node 0 the ego's own); none for static rear boundaries or tracks ending sooner.
 
