@@ -46,7 +46,7 @@ pub struct EngineConfig {
     /// Below this many agents a tick stays on one thread (waking the second costs more).
     pub parallel_min_agents: usize,
     /// A snapshot stamped more than this after the last accepted one is not believed at once
-    /// (see [`clock`]), seconds.
+    /// (the engine's `clock` module explains how it is followed), seconds.
     pub max_forward_jump_s: f64,
     /// After this many snapshots in a row that continue another clock than the current one
     /// (stamps going backwards, or jumping past `max_forward_jump_s`), the perception clock is

@@ -44,7 +44,7 @@ pub enum SnapshotRejection {
     Duplicate { stamp_ns: u64 },
 }
 
-/// Snapshot-level checks that need no state (time is judged by [`super::clock`]).
+/// Snapshot-level checks that need no state (time is judged by the engine's perception clock).
 pub fn check_header(snap: &PerceptionSnapshot) -> Result<(), SnapshotRejection> {
     if snap.layout_version != LAYOUT_VERSION {
         return Err(SnapshotRejection::BadLayout {

@@ -78,7 +78,8 @@ pub struct OsmDoc {
 /// Where the local frame of a map has its origin.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Origin {
-    /// From the map (see [`resolve_origin`]).
+    /// From the map: its declared origin, else (0, 0) for maps drawn around it, else the
+    /// centre of its nodes.
     #[default]
     Auto,
     /// This lat/lon, degrees (as Lanelet2's `UtmProjector(Origin({lat, lon}))`).
