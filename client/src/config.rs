@@ -4,12 +4,12 @@ use std::time::Duration;
 
 use hatn_types::service;
 
-/// How a [`Client`] finds and judges its daemon.
+/// How a [`Client`](crate::Client) finds and judges its daemon.
 #[derive(Debug, Clone)]
 pub struct ClientConfig {
     /// Service prefix of the deployment (`hatnd --prefix`).
     pub prefix: String,
-    /// How long [`Client::connect`] waits for the daemon to appear.
+    /// How long [`Client::connect`](crate::Client::connect) waits for the daemon to appear.
     pub timeout: Duration,
     /// The daemon counts as gone after this long without a heartbeat (it beats every 100 ms
     /// by default, and after every frame).

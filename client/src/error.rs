@@ -3,7 +3,7 @@
 use std::fmt;
 use std::time::Duration;
 
-/// Why a [`Client`] call failed. Each variant displays as one line a user can act on.
+/// Why a [`Client`](crate::Client) call failed. Each variant displays as one line a user can act on.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     #[error(

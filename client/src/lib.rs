@@ -1,7 +1,7 @@
 //! hatn-client: what a planner (or the perception side) links to talk to `hatnd`.
 //!
 //! Everything goes through iceoryx2 shared memory: [`Client::latest`] borrows the newest
-//! [`PredictionFrame`] in place (no copy, no serialization), [`Client::get`] looks one track up in
+//! [`PredictionFrame`](hatn_types::PredictionFrame) in place (no copy, no serialization), [`Client::get`] looks one track up in
 //! it, [`Client::wait_next`] blocks until the daemon publishes the next frame, and
 //! [`Client::publish`] / [`Client::loan_snapshot`] feed perception snapshots in.
 //!
