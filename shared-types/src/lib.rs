@@ -369,7 +369,8 @@ const _: () = {
     assert!(DT_S_F64 as f32 == DT_S);
 };
 
-/// The wire contract for other languages: the generated C header and Python mirror.
+// The wire contract for other languages: the generated C header and Python mirror (its
+// module docs say how; an outer doc here would resolve their links from the wrong scope).
 pub mod abi;
 
 #[cfg(test)]
