@@ -25,7 +25,7 @@ use crate::frenet::Frenet;
 use crate::map::PathId;
 use crate::scene::motion::velocity;
 use crate::scene::routes::{RouteInference, observations};
-use crate::scene::{RouteMode, Routing, SceneConfig, SemanticGraph, build_scene};
+use crate::scene::{EgoScene, RouteMode, Routing, SceneConfig, SemanticGraph, build_scene};
 
 pub use fit::{assign_recording, fit_ridge};
 pub use metrics::{ErrorAccumulator, ErrorSummary};
@@ -148,6 +148,56 @@ fn bump(h: &mut Vec<usize>, i: usize) {
     h[i] += 1;
 }
 
+/// A learned predictor scored as the `hatn` column. It lives in the model crate (which depends
+/// on this one), so the protocol reaches it through this trait; samples are queued and predicted
+/// in batches per recording.
+pub trait LearnedPredictor {
+    /// Queues one sample: its scene and graph, built on the routes the methods see. `false` when
+    /// the model cannot take this sample (it is then scored as constant velocity and counted).
+    fn push(&mut self, routing: &Routing, scene: &EgoScene, graph: &SemanticGraph) -> bool;
+    /// The predictions of every queued sample, in order, emptying the queue.
+    fn flush(&mut self) -> anyhow::Result<Vec<LearnedOutput>>;
+}
+
+/// What a learned predictor says about one sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnedOutput {
+    pub trajectory: Trajectory,
+    /// The most probable insertion node.
+    pub insertion: usize,
+    /// The ego's predicted 3 s travelled distance (m).
+    pub goal_m: f64,
+}
+
+/// Intention scores of the learned predictor: insertion accuracy over graphs with a label, also
+/// over those with a choice (a candidate beyond node 0), and the ego goal's mean absolute error.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IntentionStats {
+    pub labelled: usize,
+    pub right: usize,
+    pub labelled_with_choice: usize,
+    pub right_with_choice: usize,
+    pub goals: usize,
+    pub goal_abs_err_sum: f64,
+    /// Samples the model could not take (scored as CV).
+    pub fallbacks: usize,
+}
+
+impl IntentionStats {
+    pub fn accuracy(&self) -> Option<f64> {
+        (self.labelled > 0).then(|| self.right as f64 / self.labelled as f64)
+    }
+
+    pub fn accuracy_with_choice(&self) -> Option<f64> {
+        (self.labelled_with_choice > 0)
+            .then(|| self.right_with_choice as f64 / self.labelled_with_choice as f64)
+    }
+
+    pub fn goal_ade_m(&self) -> Option<f64> {
+        (self.goals > 0).then(|| self.goal_abs_err_sum / self.goals as f64)
+    }
+}
+
 /// Everything accumulated over the recordings of one evaluation.
 #[derive(Debug, Clone)]
 pub struct EvalAccumulator {
@@ -162,15 +212,21 @@ pub struct EvalAccumulator {
     pub graphs: GraphStats,
     /// One per method of [`Method::ALL`], `None` for methods not run.
     pub errors: Vec<Option<ErrorAccumulator>>,
+    pub intention: IntentionStats,
 }
 
 impl EvalAccumulator {
     pub fn new(with_ridge: bool) -> Self {
+        Self::with_methods(with_ridge, false)
+    }
+
+    /// With the `hatn` column when `with_model`.
+    pub fn with_methods(with_ridge: bool, with_model: bool) -> Self {
         let errors = Method::ALL
             .iter()
             .map(|m| match m {
                 Method::Ridge | Method::RidgePath if !with_ridge => None,
-                Method::Hatn => None,
+                Method::Hatn if !with_model => None,
                 _ => Some(ErrorAccumulator::default()),
             })
             .collect();
@@ -182,6 +238,7 @@ impl EvalAccumulator {
             path_cv_fallbacks: 0,
             graphs: GraphStats::default(),
             errors,
+            intention: IntentionStats::default(),
         }
     }
 
@@ -206,6 +263,29 @@ pub fn evaluate_recording(
     cfg: &EvalConfig,
     acc: &mut EvalAccumulator,
 ) {
+    // Without a learned predictor nothing can fail.
+    let _ = evaluate_recording_with(routing, assigned, ridge, None, cfg, acc);
+}
+
+/// A sample queued for the learned predictor, scored when its batch comes back.
+struct Pending {
+    truth: Trajectory,
+    label: Option<usize>,
+    has_choice: bool,
+    goal: Option<f64>,
+}
+
+/// [`evaluate_recording`] with a learned predictor as the `hatn` column (and its intention
+/// scores): where it cannot predict (no route, or it refuses the sample) it is scored as CV.
+pub fn evaluate_recording_with(
+    routing: &mut Routing,
+    assigned: &[Option<(PathId, Vec<Frenet>)>],
+    ridge: Option<&RidgeModels>,
+    mut learned: Option<&mut dyn LearnedPredictor>,
+    cfg: &EvalConfig,
+    acc: &mut EvalAccumulator,
+) -> anyhow::Result<()> {
+    let mut pending: Vec<Pending> = Vec::new();
     let rec = routing.rec;
     let map = routing.map;
     let mut route_scratch = RouteInference::default();
@@ -249,6 +329,10 @@ pub fn evaluate_recording(
             for m in [Method::Idm, Method::FsmD, Method::FsmT, Method::RidgePath] {
                 acc.add(m, &cv, &truth);
             }
+            if learned.is_some() {
+                acc.add(Method::Hatn, &cv, &truth);
+                acc.intention.fallbacks += 1;
+            }
             continue;
         };
         if scene.route.path != *oracle_path {
@@ -272,7 +356,50 @@ pub fn evaluate_recording(
                 .unwrap_or(cv);
             acc.add(Method::RidgePath, &p, &truth);
         }
+        if let Some(model) = learned.as_deref_mut() {
+            if model.push(routing, &scene, &graph) {
+                pending.push(Pending {
+                    truth,
+                    label: graph.label.map(|l| l.node),
+                    has_choice: graph
+                        .nodes
+                        .iter()
+                        .skip(1)
+                        .any(|n| !matches!(n.rear, crate::scene::Boundary::Static(..))),
+                    goal: graph.goal.first().copied().flatten(),
+                });
+            } else {
+                acc.add(Method::Hatn, &cv, &truth);
+                acc.intention.fallbacks += 1;
+            }
+        }
     }
+    if let Some(model) = learned {
+        let outs = model.flush()?;
+        anyhow::ensure!(
+            outs.len() == pending.len(),
+            "the learned predictor answered {} of {} samples",
+            outs.len(),
+            pending.len()
+        );
+        for (p, o) in pending.iter().zip(&outs) {
+            acc.add(Method::Hatn, &o.trajectory, &p.truth);
+            let st = &mut acc.intention;
+            if let Some(l) = p.label {
+                st.labelled += 1;
+                st.right += usize::from(o.insertion == l);
+                if p.has_choice {
+                    st.labelled_with_choice += 1;
+                    st.right_with_choice += usize::from(o.insertion == l);
+                }
+            }
+            if let Some(g) = p.goal {
+                st.goals += 1;
+                st.goal_abs_err_sum += (o.goal_m - g).abs();
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The T_F recorded future positions of a window.

@@ -26,7 +26,11 @@ pub struct EvalReport {
     pub methods: Vec<Option<ErrorSummary>>,
     pub error_by_step: Vec<Option<Vec<f64>>>,
     pub insertion_accuracy: Option<f64>,
+    /// Insertion accuracy over the graphs with a choice (a candidate beyond the ego's own DIA).
+    pub insertion_accuracy_with_choice: Option<f64>,
     pub goal_ade_m: Option<f64>,
+    /// Samples the learned model could not take (scored as CV in its column).
+    pub model_fallbacks: usize,
     /// How the linear baselines were fitted, when they were.
     pub ridge: Option<RidgeInfo>,
 }
@@ -88,8 +92,10 @@ impl EvalReport {
                 .iter()
                 .map(|e| e.as_ref().map(|e| e.by_step()))
                 .collect(),
-            insertion_accuracy: None,
-            goal_ade_m: None,
+            insertion_accuracy: acc.intention.accuracy(),
+            insertion_accuracy_with_choice: acc.intention.accuracy_with_choice(),
+            goal_ade_m: acc.intention.goal_ade_m(),
+            model_fallbacks: acc.intention.fallbacks,
             ridge: ridge.map(RidgeInfo::of),
         }
     }
@@ -164,10 +170,18 @@ impl EvalReport {
         };
         let _ = writeln!(
             out,
-            "insertion accuracy: {}   goal ADE: {}",
+            "insertion accuracy: {} (graphs with a choice: {})   goal ADE: {}",
             opt(self.insertion_accuracy, ""),
+            opt(self.insertion_accuracy_with_choice, ""),
             opt(self.goal_ade_m, " m")
         );
+        if self.methods.last().is_some_and(Option::is_some) {
+            let _ = writeln!(
+                out,
+                "HATN: {} samples it could not take, scored as CV",
+                self.model_fallbacks
+            );
+        }
         let g = &self.graphs;
         let _ = writeln!(
             out,
@@ -222,7 +236,9 @@ impl EvalReport {
             "path_cv_fallbacks": self.path_cv_fallbacks,
             "methods": methods,
             "insertion_accuracy": self.insertion_accuracy,
+            "insertion_accuracy_with_choice": self.insertion_accuracy_with_choice,
             "goal_ade_m": self.goal_ade_m,
+            "model_fallbacks": self.model_fallbacks,
             "graphs": {
                 "node_histogram": g.node_histogram,
                 "label_histogram": g.label_histogram,

@@ -7,10 +7,12 @@ use anyhow::Context as _;
 
 use hatn_core::data::{ReadOptions, read_recordings};
 use hatn_core::eval::{
-    EvalAccumulator, EvalConfig, EvalReport, assign_recording, evaluate_recording, fit_ridge,
+    EvalAccumulator, EvalConfig, EvalReport, assign_recording, evaluate_recording_with, fit_ridge,
 };
 use hatn_core::map::Map;
 use hatn_core::scene::{RouteMode, Routing};
+use hatn_model::predictor::EvalPredictor;
+use hatn_model::{CpuBackend, Hatn};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -24,9 +26,12 @@ pub struct EvalArgs {
     /// Track files, or directories of them (their *.csv files, in name order).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,
-    /// Directory of a trained HATN model to score beside the baselines.
+    /// Directory of a trained HATN model (`hatn train --out`) to score beside the baselines.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// CPU backend of the model's forward pass.
+    #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
+    pub backend: CpuBackend,
     /// One sample every this many frames.
     #[arg(long, default_value_t = 10)]
     pub stride: usize,
@@ -55,10 +60,13 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if args.stride == 0 {
         anyhow::bail!("--stride must be at least 1");
     }
-    if let Some(dir) = &args.model {
-        // No learned model format exists yet; say so instead of silently scoring nothing.
-        anyhow::bail!("no model at {}", dir.display());
-    }
+    let model = match &args.model {
+        Some(dir) => Some(
+            Hatn::load(dir, args.backend.device())
+                .with_context(|| format!("loading --model {}", dir.display()))?,
+        ),
+        None => None,
+    };
     let map = Map::load_with(&args.map, args.origin.unwrap_or_default())
         .with_context(|| format!("loading map {}", args.map.display()))?;
     let recordings =
@@ -84,14 +92,25 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         route: args.route,
         ..EvalConfig::default()
     };
-    let mut acc = EvalAccumulator::new(ridge.is_some());
+    let mut acc = EvalAccumulator::with_methods(ridge.is_some(), model.is_some());
     for rec in &recordings {
         let assigned = assign_recording(&map, rec);
         let mut routing = match args.route {
             RouteMode::Oracle => Routing::oracle(&map, rec, assigned.clone()),
             RouteMode::Inferred => Routing::inferred(&map, rec),
         };
-        evaluate_recording(&mut routing, &assigned, ridge.as_ref(), &cfg, &mut acc);
+        let mut predictor = model.as_ref().map(|m| EvalPredictor::new(m, &map));
+        evaluate_recording_with(
+            &mut routing,
+            &assigned,
+            ridge.as_ref(),
+            predictor
+                .as_mut()
+                .map(|p| p as &mut dyn hatn_core::eval::LearnedPredictor),
+            &cfg,
+            &mut acc,
+        )
+        .with_context(|| format!("scoring the model on {}", rec.name))?;
     }
     let report = EvalReport::new(
         map.name.clone(),

@@ -8,12 +8,13 @@ pub mod inspect;
 pub mod render;
 pub mod replay;
 pub mod simulate;
+pub mod train;
 
 #[derive(Debug, Parser)]
 #[command(
     name = "hatn",
     version,
-    about = "HATN driving-behaviour prediction: inspect, simulate, evaluate, replay, render, demo"
+    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo"
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -32,6 +33,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Publish a recording to a running hatnd as live perception and score what comes back.
     Replay(replay::ReplayArgs),
+    /// Train the SGN and the EDN on recordings and write a model directory.
+    Train(train::TrainArgs),
     /// Simulate a scene, start hatnd, replay it through the client, and summarise.
     Demo(demo::DemoArgs),
 }
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Train(a) => train::run(a),
         Command::Demo(a) => demo::run(a),
     }
 }

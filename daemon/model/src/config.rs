@@ -1,0 +1,157 @@
+//! The model's hyper-parameters: sizes, loss weights, learning rates, saved as `config.json`
+//! beside the weights so a model directory is self-describing.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use serde::{Deserialize, Serialize};
+
+/// Bumped when the meaning of the inputs or the layout of the weights changes, so an old model
+/// directory is refused instead of silently mispredicting.
+pub const FORMAT_VERSION: u32 = 1;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SgnConfig {
+    /// Hidden size of the two GRU encoders (absolute and relative node features).
+    pub rnn_hidden: usize,
+    /// Size of the node embeddings (f1_enc, f2_enc) and of the attention model.
+    pub embed: usize,
+    /// Heads of the relationship-reasoning attention.
+    pub heads: usize,
+    /// Size of the latent node state z.
+    pub latent: usize,
+    /// Components of the goal GMM of each node.
+    pub gmm_components: usize,
+    /// Weight β of the insertion cross-entropy in `L = L_goal + β L_insertion`.
+    pub beta: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EdnConfig {
+    /// Hidden size of the encoder and decoder GRUs (the context vector).
+    pub rnn_hidden: usize,
+    /// Width of the decoder's dense layers.
+    pub dense: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub seed: u64,
+    pub batch: usize,
+    pub sgn_lr: f64,
+    pub edn_lr: f64,
+    /// Most epochs of each network.
+    pub sgn_epochs: usize,
+    /// EDN epochs on ground-truth goals (teacher forcing of the intention)...
+    pub edn_epochs: usize,
+    /// ...then this many on the SGN's predicted goals, so the EDN learns how far to trust them.
+    pub edn_epochs_predicted_goal: usize,
+    /// Early stopping: stop a stage after this many epochs without a better validation score.
+    pub patience: usize,
+    /// Window stride (frames) of the training samples.
+    pub stride: usize,
+    /// Gradient-norm clip.
+    pub clip_norm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HatnConfig {
+    pub format_version: u32,
+    pub sgn: SgnConfig,
+    pub edn: EdnConfig,
+    pub train: TrainConfig,
+}
+
+impl Default for HatnConfig {
+    fn default() -> Self {
+        Self {
+            format_version: FORMAT_VERSION,
+            // Sized so that training on 12 MA recordings fits 45 minutes on one core (the SGN
+            // runs one GRU sequence per node: its cost is in these sizes).
+            sgn: SgnConfig {
+                rnn_hidden: 32,
+                embed: 32,
+                heads: 4,
+                latent: 32,
+                gmm_components: 3,
+                beta: 1.0,
+            },
+            edn: EdnConfig {
+                rnn_hidden: 64,
+                dense: 64,
+            },
+            train: TrainConfig {
+                seed: 1,
+                batch: 64,
+                sgn_lr: 1e-3,
+                edn_lr: 1e-3,
+                sgn_epochs: 12,
+                edn_epochs: 12,
+                edn_epochs_predicted_goal: 4,
+                patience: 3,
+                stride: 5,
+                clip_norm: 5.0,
+            },
+        }
+    }
+}
+
+impl HatnConfig {
+    /// A small model for tests and quick runs.
+    pub fn tiny() -> Self {
+        let mut c = Self::default();
+        c.sgn.rnn_hidden = 16;
+        c.sgn.embed = 16;
+        c.sgn.heads = 2;
+        c.sgn.latent = 16;
+        c.sgn.gmm_components = 2;
+        c.edn.rnn_hidden = 16;
+        c.edn.dense = 16;
+        c.train.batch = 16;
+        c
+    }
+
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.format_version == FORMAT_VERSION,
+            "model format {} but this hatn reads format {FORMAT_VERSION}",
+            self.format_version
+        );
+        let s = &self.sgn;
+        anyhow::ensure!(
+            s.rnn_hidden > 0 && s.embed > 0 && s.latent > 0 && s.gmm_components > 0,
+            "sgn sizes must be positive"
+        );
+        anyhow::ensure!(
+            s.heads > 0 && s.embed % s.heads == 0,
+            "sgn.embed ({}) must be a multiple of sgn.heads ({})",
+            s.embed,
+            s.heads
+        );
+        anyhow::ensure!(
+            self.edn.rnn_hidden > 0 && self.edn.dense > 0,
+            "edn sizes must be positive"
+        );
+        anyhow::ensure!(self.train.batch > 0, "train.batch must be positive");
+        Ok(())
+    }
+
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let text = serde_json::to_string_pretty(self).context("encoding the config")?;
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+    }
+
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let c: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a HATN model config", path.display()))?;
+        c.validate()
+            .with_context(|| format!("invalid config {}", path.display()))?;
+        Ok(c)
+    }
+}

@@ -1,0 +1,22 @@
+//! HATN's learned half: the Semantic Graph Network (SGN, which gap the ego merges into and its
+//! 3 s goal) and the Encoder-Decoder Network (EDN, the 3 s trajectory given that goal) in burn
+//! 0.22, the feature function shared by training and serving, the offline dataset, training,
+//! and model directories.
+//!
+//! Backend: see [`model::CpuBackend`]; training runs on burn-flex by default (measured faster
+//! than burn-ndarray on one training step, see the commit that chose it).
+
+pub mod config;
+pub mod dataset;
+pub mod features;
+pub mod model;
+pub mod net;
+pub mod predictor;
+pub mod train;
+
+pub use config::HatnConfig;
+pub use dataset::{Dataset, Sample};
+pub use model::{CpuBackend, Hatn, Prediction};
+
+/// The burn this crate is built on, so users name the same one.
+pub use burn;

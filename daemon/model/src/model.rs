@@ -1,0 +1,252 @@
+//! A trained HATN: config + SGN + EDN, saved as a directory (`config.json`, `sgn.bpk`,
+//! `edn.bpk`, burnpack), and its batched forward pass.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use burn::prelude::*;
+use hatn_types::{T_F, T_H};
+
+use crate::config::HatnConfig;
+use crate::dataset::Dataset;
+use crate::features::{EDN_IN, SGN_IN};
+use crate::net::{Edn, Sgn, SgnBatch, SgnOutput};
+use hatn_core::scene::MAX_NODES;
+
+pub const CONFIG_FILE: &str = "config.json";
+pub const SGN_FILE: &str = "sgn.bpk";
+pub const EDN_FILE: &str = "edn.bpk";
+
+/// The CPU backend to run on (see the crate docs for the measurement that chose the default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+pub enum CpuBackend {
+    #[default]
+    Flex,
+    Ndarray,
+}
+
+impl CpuBackend {
+    pub fn device(self) -> Device {
+        match self {
+            CpuBackend::Flex => Device::flex(),
+            // Deprecated upstream in favour of flex; kept to measure the two against each other.
+            #[allow(deprecated)]
+            CpuBackend::Ndarray => Device::ndarray(),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            CpuBackend::Flex => "flex",
+            CpuBackend::Ndarray => "ndarray",
+        }
+    }
+}
+
+pub struct Hatn {
+    pub config: HatnConfig,
+    pub sgn: Sgn,
+    pub edn: Edn,
+    pub device: Device,
+}
+
+/// Per sample: the SGN's insertion probabilities and node-0 goal, and the EDN's increments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// `[MAX_NODES]`, zero for non-candidates, summing to one.
+    pub insertion: Vec<f32>,
+    /// The ego's predicted 3 s travelled distance (m): node 0's mixture mean.
+    pub goal_m: f32,
+    /// `[T_F, 2]` increments of s and d (m).
+    pub increments: Vec<f32>,
+}
+
+impl Prediction {
+    /// The most probable insertion node.
+    pub fn insertion_argmax(&self) -> usize {
+        self.insertion
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(i, _)| i)
+    }
+}
+
+/// Nodes the batch `idx` needs: its largest graph (nodes are stored first, padding after), so
+/// small graphs do not pay for `MAX_NODES` GRU sequences each.
+pub fn nodes_in(d: &Dataset, idx: &[usize]) -> usize {
+    idx.iter()
+        .map(|&i| {
+            d.node[i * MAX_NODES..(i + 1) * MAX_NODES]
+                .iter()
+                .take_while(|&&v| v > 0.0)
+                .count()
+        })
+        .max()
+        .unwrap_or(1)
+        .max(1)
+}
+
+/// The first `n` of each `row`-wide block of `src` per row `idx`, where a block is `per_node`
+/// values per node.
+pub fn node_rows(src: &[f32], per_node: usize, idx: &[usize], n: usize) -> Vec<f32> {
+    let row = MAX_NODES * per_node;
+    let mut v = Vec::with_capacity(idx.len() * n * per_node);
+    for &i in idx {
+        v.extend_from_slice(&src[i * row..i * row + n * per_node]);
+    }
+    v
+}
+
+/// Rows `idx` of a dataset as SGN tensors, cut to `n` nodes.
+pub fn sgn_batch(d: &Dataset, idx: &[usize], n: usize, device: &Device) -> SgnBatch {
+    let b = idx.len();
+    let per = T_H * SGN_IN;
+    let shape4 = [b, n, T_H, SGN_IN];
+    SgnBatch {
+        abs: Tensor::from_data(
+            TensorData::new(node_rows(&d.abs, per, idx, n), shape4),
+            device,
+        ),
+        rel: Tensor::from_data(
+            TensorData::new(node_rows(&d.rel, per, idx, n), shape4),
+            device,
+        ),
+        node: Tensor::from_data(
+            TensorData::new(node_rows(&d.node, 1, idx, n), [b, n]),
+            device,
+        ),
+        candidate: Tensor::from_data(
+            TensorData::new(node_rows(&d.candidate, 1, idx, n), [b, n]),
+            device,
+        ),
+    }
+}
+
+pub fn rows(src: &[f32], row: usize, idx: &[usize]) -> Vec<f32> {
+    let mut v = Vec::with_capacity(idx.len() * row);
+    for &i in idx {
+        v.extend_from_slice(&src[i * row..(i + 1) * row]);
+    }
+    v
+}
+
+pub fn edn_history(d: &Dataset, idx: &[usize], device: &Device) -> Tensor<3> {
+    Tensor::from_data(
+        TensorData::new(
+            rows(&d.edn, Dataset::EDN_ROW, idx),
+            [idx.len(), T_H, EDN_IN],
+        ),
+        device,
+    )
+}
+
+pub fn to_vec(t: Tensor<2>) -> anyhow::Result<Vec<f32>> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading a tensor: {e:?}"))
+}
+
+fn to_vec3(t: Tensor<3>) -> anyhow::Result<Vec<f32>> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading a tensor: {e:?}"))
+}
+
+impl Hatn {
+    /// Fresh weights from `config` (initialised from the device's seed).
+    pub fn new(config: HatnConfig, device: Device) -> Self {
+        let sgn = Sgn::new(&config.sgn, &device);
+        let edn = Edn::new(&config.edn, &device);
+        Self {
+            config,
+            sgn,
+            edn,
+            device,
+        }
+    }
+
+    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        self.config.save(&dir.join(CONFIG_FILE))?;
+        self.sgn
+            .clone()
+            .save_file(dir.join(SGN_FILE))
+            .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", dir.join(SGN_FILE).display()))?;
+        self.edn
+            .clone()
+            .save_file(dir.join(EDN_FILE))
+            .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", dir.join(EDN_FILE).display()))?;
+        Ok(())
+    }
+
+    /// Loads a model directory for inference on `device` (no autodiff).
+    pub fn load(dir: &Path, device: Device) -> anyhow::Result<Self> {
+        anyhow::ensure!(dir.is_dir(), "no model directory at {}", dir.display());
+        let config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
+        let fresh = Self::new(config.clone(), device.clone());
+        let sgn_path = dir.join(SGN_FILE);
+        let sgn = fresh.sgn.try_load_file(&sgn_path).map_err(|e| {
+            anyhow::anyhow!("{} does not match {CONFIG_FILE}: {e:?}", sgn_path.display())
+        })?;
+        let edn_path = dir.join(EDN_FILE);
+        let edn = fresh.edn.try_load_file(&edn_path).map_err(|e| {
+            anyhow::anyhow!("{} does not match {CONFIG_FILE}: {e:?}", edn_path.display())
+        })?;
+        Ok(Self {
+            config,
+            sgn,
+            edn,
+            device,
+        })
+    }
+
+    /// The SGN on rows `idx`, with the number of nodes of its outputs.
+    pub fn sgn_forward(&self, d: &Dataset, idx: &[usize]) -> (SgnOutput, usize) {
+        let n = nodes_in(d, idx);
+        (self.sgn.forward(&sgn_batch(d, idx, n, &self.device)), n)
+    }
+
+    /// SGN then EDN (on the SGN's node-0 goal) for rows `idx`, in batches of `batch`.
+    pub fn predict(
+        &self,
+        d: &Dataset,
+        idx: &[usize],
+        batch: usize,
+    ) -> anyhow::Result<Vec<Prediction>> {
+        let mut out = Vec::with_capacity(idx.len());
+        for chunk in idx.chunks(batch.max(1)) {
+            let (sgn, nodes) = self.sgn_forward(d, chunk);
+            let goal = sgn.goal_mean();
+            let goal0: Tensor<1> = goal.slice(s![.., 0..1]).squeeze_dim(1);
+            let inc = self
+                .edn
+                .forward(edn_history(d, chunk, &self.device), goal0.clone());
+            let p = to_vec(sgn.insertion_logp.exp())?;
+            let g = goal0
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| anyhow::anyhow!("reading a tensor: {e:?}"))?;
+            let y = to_vec3(inc)?;
+            for (r, _) in chunk.iter().enumerate() {
+                let mut ins = vec![0.0f32; MAX_NODES];
+                ins[..nodes].copy_from_slice(&p[r * nodes..(r + 1) * nodes]);
+                for (n, v) in ins.iter_mut().enumerate() {
+                    if d.candidate[chunk[r] * MAX_NODES + n] <= 0.0 {
+                        *v = 0.0;
+                    }
+                }
+                let sum: f32 = ins.iter().sum();
+                if sum > 0.0 {
+                    ins.iter_mut().for_each(|v| *v /= sum);
+                }
+                out.push(Prediction {
+                    insertion: ins,
+                    goal_m: g[r],
+                    increments: y[r * T_F * 2..(r + 1) * T_F * 2].to_vec(),
+                });
+            }
+        }
+        Ok(out)
+    }
+}

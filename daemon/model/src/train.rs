@@ -1,0 +1,386 @@
+//! Training: the SGN first (goal NLL + β insertion CE), then the EDN on ground-truth goals,
+//! then a few EDN epochs on the trained SGN's goals. Each stage validates every epoch, keeps its
+//! best weights and stops early after `patience` epochs without improvement. Batches are drawn
+//! in an order fixed by the seed, and weights are initialised from the device seed, so the same
+//! seed and data give the same weights.
+
+use std::time::Instant;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use hatn_types::T_F;
+use serde::Serialize;
+
+use crate::config::HatnConfig;
+use crate::dataset::Dataset;
+use crate::model::{CpuBackend, Hatn, edn_history, node_rows, nodes_in, rows, sgn_batch, to_vec};
+use crate::net::{Edn, Sgn, edn_loss, sgn_loss};
+
+/// One line of the JSON-lines training log.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpochLog {
+    pub stage: &'static str,
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    /// SGN: ego goal error (m); EDN: ADE 3 s (m) with the SGN's goals.
+    pub val_metric: f64,
+    /// SGN: insertion accuracy; EDN: ADE 3 s with the true goals.
+    pub val_extra: f64,
+    pub best: bool,
+    pub seconds: f64,
+}
+
+/// What the caller hears while training runs.
+pub trait Progress {
+    fn stage(&mut self, name: &'static str, epochs: usize, batches_per_epoch: usize);
+    fn batch(&mut self, loss: f64);
+    fn epoch(&mut self, log: &EpochLog);
+}
+
+/// A silent [`Progress`].
+pub struct Quiet;
+
+impl Progress for Quiet {
+    fn stage(&mut self, _: &'static str, _: usize, _: usize) {}
+    fn batch(&mut self, _: f64) {}
+    fn epoch(&mut self, _: &EpochLog) {}
+}
+
+/// A small deterministic generator for the batch order (splitmix64).
+struct Shuffle(u64);
+
+impl Shuffle {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn permutation(&mut self, n: usize) -> Vec<usize> {
+        let mut p: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            let j = (self.next() % (i as u64 + 1)) as usize;
+            p.swap(i, j);
+        }
+        p
+    }
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    f64::from(t.into_scalar::<f32>())
+}
+
+fn label_onehot(d: &Dataset, idx: &[usize], n: usize, device: &Device) -> (Tensor<2>, usize) {
+    let mut v = vec![0.0f32; idx.len() * n];
+    let mut labelled = 0;
+    for (r, &i) in idx.iter().enumerate() {
+        if let Ok(l) = usize::try_from(d.label[i])
+            && l < n
+        {
+            v[r * n + l] = 1.0;
+            labelled += 1;
+        }
+    }
+    (
+        Tensor::from_data(TensorData::new(v, [idx.len(), n]), device),
+        labelled,
+    )
+}
+
+/// Per-node values (`[MAX_NODES]` per row) of rows `idx`, cut to `n` nodes.
+fn per_node(src: &[f32], idx: &[usize], n: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(
+        TensorData::new(node_rows(src, 1, idx, n), [idx.len(), n]),
+        device,
+    )
+}
+
+fn targets(d: &Dataset, idx: &[usize], device: &Device) -> Tensor<3> {
+    Tensor::from_data(
+        TensorData::new(
+            rows(&d.target, Dataset::TARGET_ROW, idx),
+            [idx.len(), T_F, 2],
+        ),
+        device,
+    )
+}
+
+fn vector(v: Vec<f32>, device: &Device) -> Tensor<1> {
+    let n = v.len();
+    Tensor::from_data(TensorData::new(v, [n]), device)
+}
+
+/// One SGN optimisation step on rows `idx`; returns the loss.
+pub fn sgn_step(
+    sgn: Sgn,
+    optim: &mut burn::optim::ModuleOptimizer,
+    d: &Dataset,
+    idx: &[usize],
+    cfg: &HatnConfig,
+    device: &Device,
+) -> (Sgn, f64) {
+    let n = nodes_in(d, idx);
+    let out = sgn.forward(&sgn_batch(d, idx, n, device));
+    let (onehot, labelled) = label_onehot(d, idx, n, device);
+    let loss = sgn_loss(
+        &out,
+        per_node(&d.goal, idx, n, device),
+        per_node(&d.goal_mask, idx, n, device),
+        onehot,
+        labelled,
+        cfg.sgn.beta,
+    );
+    let value = scalar(loss.total.clone());
+    let grads = GradientsParams::from_grads(loss.total.backward(), &sgn);
+    (optim.step(cfg.train.sgn_lr, sgn, grads), value)
+}
+
+/// One EDN optimisation step on rows `idx` with goals `goal` (m, one per row).
+pub fn edn_step(
+    edn: Edn,
+    optim: &mut burn::optim::ModuleOptimizer,
+    d: &Dataset,
+    idx: &[usize],
+    goal: Vec<f32>,
+    lr: f64,
+    device: &Device,
+) -> (Edn, f64) {
+    let pred = edn.forward(edn_history(d, idx, device), vector(goal, device));
+    let loss = edn_loss(pred, targets(d, idx, device));
+    let value = scalar(loss.clone());
+    let grads = GradientsParams::from_grads(loss.backward(), &edn);
+    (optim.step(lr, edn, grads), value)
+}
+
+struct SgnVal {
+    loss: f64,
+    goal_err: f64,
+    accuracy: f64,
+    /// Node-0 goal means (m) per row.
+    goals: Vec<f32>,
+}
+
+fn sgn_validate(
+    sgn: &Sgn,
+    d: &Dataset,
+    cfg: &HatnConfig,
+    device: &Device,
+) -> anyhow::Result<SgnVal> {
+    let all: Vec<usize> = (0..d.n).collect();
+    let (mut loss, mut err, mut right, mut labelled) = (0.0, 0.0, 0usize, 0usize);
+    let mut goals = Vec::with_capacity(d.n);
+    for chunk in all.chunks(512) {
+        let n = nodes_in(d, chunk);
+        let out = sgn.forward(&sgn_batch(d, chunk, n, device));
+        let (onehot, l) = label_onehot(d, chunk, n, device);
+        let terms = sgn_loss(
+            &out,
+            per_node(&d.goal, chunk, n, device),
+            per_node(&d.goal_mask, chunk, n, device),
+            onehot,
+            l,
+            cfg.sgn.beta,
+        );
+        loss += scalar(terms.total) * chunk.len() as f64;
+        let g = to_vec(out.goal_mean())?;
+        let p = to_vec(out.insertion_logp)?;
+        for (r, &i) in chunk.iter().enumerate() {
+            let g0 = g[r * n];
+            goals.push(g0);
+            err += f64::from((g0 - d.ego_goal[i]).abs());
+            if let Ok(l) = usize::try_from(d.label[i]) {
+                labelled += 1;
+                let row = &p[r * n..(r + 1) * n];
+                let best = row
+                    .iter()
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(b.1))
+                    .map_or(0, |(i, _)| i);
+                right += usize::from(best == l);
+            }
+        }
+    }
+    let n = d.n.max(1) as f64;
+    Ok(SgnVal {
+        loss: loss / n,
+        goal_err: err / n,
+        accuracy: right as f64 / labelled.max(1) as f64,
+        goals,
+    })
+}
+
+/// ADE at 3 s (Frenet displacement, m) of the EDN on every row with goals `goal`.
+fn edn_validate(edn: &Edn, d: &Dataset, goal: &[f32], device: &Device) -> f64 {
+    let all: Vec<usize> = (0..d.n).collect();
+    let mut sum = 0.0;
+    for chunk in all.chunks(512) {
+        let g: Vec<f32> = chunk.iter().map(|&i| goal[i]).collect();
+        let pred = edn.forward(edn_history(d, chunk, device), vector(g, device));
+        sum += scalar(edn_loss(pred, targets(d, chunk, device))) * chunk.len() as f64;
+    }
+    sum / d.n.max(1) as f64
+}
+
+/// Trains a model on `train`, choosing epochs and weights on `val`; `log` gets every epoch.
+pub fn train(
+    config: &HatnConfig,
+    train: &Dataset,
+    val: &Dataset,
+    backend: CpuBackend,
+    progress: &mut dyn Progress,
+    log: &mut dyn FnMut(&EpochLog) -> anyhow::Result<()>,
+) -> anyhow::Result<Hatn> {
+    config.validate()?;
+    anyhow::ensure!(train.n > 0, "no training samples");
+    anyhow::ensure!(val.n > 0, "no validation samples");
+    let inner = backend.device();
+    let device = inner.clone().autodiff();
+    device.seed(config.train.seed);
+    let model = Hatn::new(config.clone(), device.clone());
+    let mut shuffle = Shuffle(config.train.seed);
+    let tc = &config.train;
+    let batches = train.n.div_ceil(tc.batch);
+    let adam = || {
+        AdamConfig::new()
+            .with_grad_clipping(Some(GradientClippingConfig::Norm(tc.clip_norm as f32)))
+            .init()
+    };
+
+    // Stage 1: SGN.
+    progress.stage("sgn", tc.sgn_epochs, batches);
+    let mut sgn = model.sgn;
+    let mut optim = adam();
+    let mut best_sgn = (f64::INFINITY, sgn.valid(), Vec::new());
+    let mut since_best = 0;
+    for epoch in 0..tc.sgn_epochs {
+        let t0 = Instant::now();
+        let order = shuffle.permutation(train.n);
+        let mut total = 0.0;
+        for chunk in order.chunks(tc.batch) {
+            let (next, loss) = sgn_step(sgn, &mut optim, train, chunk, config, &device);
+            sgn = next;
+            total += loss * chunk.len() as f64;
+            progress.batch(loss);
+        }
+        let v = sgn_validate(&sgn.valid(), val, config, &inner)?;
+        let best = v.loss < best_sgn.0;
+        let line = EpochLog {
+            stage: "sgn",
+            epoch,
+            train_loss: total / train.n as f64,
+            val_loss: v.loss,
+            val_metric: v.goal_err,
+            val_extra: v.accuracy,
+            best,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        progress.epoch(&line);
+        log(&line)?;
+        if best {
+            best_sgn = (v.loss, sgn.valid(), v.goals);
+            since_best = 0;
+        } else {
+            since_best += 1;
+            if since_best >= tc.patience {
+                break;
+            }
+        }
+    }
+    let (_, sgn_valid, val_goals) = best_sgn;
+    let val_true: Vec<f32> = val.ego_goal.clone();
+
+    // Stage 2: EDN on the true goals, chosen on the validation ADE with the SGN's goals.
+    let mut edn = model.edn;
+    let mut optim = adam();
+    let mut best_edn = (f64::INFINITY, edn.valid());
+    progress.stage("edn", tc.edn_epochs, batches);
+    since_best = 0;
+    for epoch in 0..tc.edn_epochs {
+        let t0 = Instant::now();
+        let order = shuffle.permutation(train.n);
+        let mut total = 0.0;
+        for chunk in order.chunks(tc.batch) {
+            let goal = chunk.iter().map(|&i| train.ego_goal[i]).collect();
+            let (next, loss) = edn_step(edn, &mut optim, train, chunk, goal, tc.edn_lr, &device);
+            edn = next;
+            total += loss * chunk.len() as f64;
+            progress.batch(loss);
+        }
+        let e = edn.valid();
+        let ade = edn_validate(&e, val, &val_goals, &inner);
+        let ade_true = edn_validate(&e, val, &val_true, &inner);
+        let best = ade < best_edn.0;
+        let line = EpochLog {
+            stage: "edn",
+            epoch,
+            train_loss: total / train.n as f64,
+            val_loss: ade,
+            val_metric: ade,
+            val_extra: ade_true,
+            best,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        progress.epoch(&line);
+        log(&line)?;
+        if best {
+            best_edn = (ade, e);
+            since_best = 0;
+        } else {
+            since_best += 1;
+            if since_best >= tc.patience {
+                break;
+            }
+        }
+    }
+
+    // Stage 3: EDN on the SGN's goals (what it will be served), from the best so far.
+    if tc.edn_epochs_predicted_goal > 0 {
+        let train_goals = sgn_validate(&sgn_valid, train, config, &inner)?.goals;
+        progress.stage("edn_sgn_goal", tc.edn_epochs_predicted_goal, batches);
+        let mut edn = best_edn.1.clone().to_device(&device).train();
+        let mut optim = adam();
+        let lr = tc.edn_lr * 0.3;
+        for epoch in 0..tc.edn_epochs_predicted_goal {
+            let t0 = Instant::now();
+            let order = shuffle.permutation(train.n);
+            let mut total = 0.0;
+            for chunk in order.chunks(tc.batch) {
+                let goal = chunk.iter().map(|&i| train_goals[i]).collect();
+                let (next, loss) = edn_step(edn, &mut optim, train, chunk, goal, lr, &device);
+                edn = next;
+                total += loss * chunk.len() as f64;
+                progress.batch(loss);
+            }
+            let e = edn.valid();
+            let ade = edn_validate(&e, val, &val_goals, &inner);
+            let ade_true = edn_validate(&e, val, &val_true, &inner);
+            let best = ade < best_edn.0;
+            let line = EpochLog {
+                stage: "edn_sgn_goal",
+                epoch,
+                train_loss: total / train.n as f64,
+                val_loss: ade,
+                val_metric: ade,
+                val_extra: ade_true,
+                best,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            progress.epoch(&line);
+            log(&line)?;
+            if best {
+                best_edn = (ade, e);
+            }
+        }
+    }
+
+    Ok(Hatn {
+        config: config.clone(),
+        sgn: sgn_valid,
+        edn: best_edn.1,
+        device: inner,
+    })
+}

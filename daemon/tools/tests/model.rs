@@ -1,0 +1,203 @@
+//! The learned model on simulated scenes: it can fit a handful of samples, reloads to identical
+//! predictions, trains deterministically, and sees only the past.
+
+use hatn::sim::{SceneKind, SimConfig, simulate};
+use hatn_core::data::{Recording, windows};
+use hatn_core::map::Map;
+use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
+use hatn_model::burn::module::Module as _;
+use hatn_model::burn::optim::AdamConfig;
+use hatn_model::dataset::Sample;
+use hatn_model::features::{edn_input, sgn_input};
+use hatn_model::train::{Quiet, edn_step, sgn_step, train};
+use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
+
+fn scene(seed: u64, secs: f64) -> (Map, Recording) {
+    let sim = simulate(&SimConfig {
+        scene: SceneKind::Intersection,
+        seed,
+        duration_s: secs,
+        ..SimConfig::default()
+    })
+    .expect("simulating");
+    let map = Map::from_osm_str(&sim.scene_name, &sim.osm).expect("the simulated map loads");
+    (map, sim.recording)
+}
+
+fn dataset(map: &Map, rec: &Recording, stride: usize) -> Dataset {
+    let (d, _) = Dataset::build(
+        map,
+        std::slice::from_ref(rec),
+        stride,
+        &SceneConfig::default(),
+        |_| {},
+    );
+    d
+}
+
+/// Rows with an insertion label beyond the ego's own DIA first (they exercise the attention).
+fn handful(d: &Dataset, n: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..d.n).filter(|&i| d.label[i] > 0).take(n / 2).collect();
+    idx.extend((0..d.n).filter(|i| !idx.contains(i)).take(n - idx.len()));
+    idx
+}
+
+#[test]
+fn a_tiny_model_overfits_a_handful_of_samples() {
+    let (map, rec) = scene(3, 120.0);
+    let d = dataset(&map, &rec, 10);
+    assert!(d.n >= 8, "only {} samples", d.n);
+    let idx = handful(&d, 8);
+    let mut cfg = HatnConfig::tiny();
+    cfg.train.sgn_lr = 1e-2;
+    let device = CpuBackend::Flex.device().autodiff();
+    device.seed(7);
+    let model = Hatn::new(cfg.clone(), device.clone());
+    let (mut sgn, mut edn) = (model.sgn, model.edn);
+    let mut o1 = AdamConfig::new().init();
+    let mut o2 = AdamConfig::new().init();
+    let goal: Vec<f32> = idx.iter().map(|&i| d.ego_goal[i]).collect();
+
+    // The goal NLL may turn negative, so the SGN is judged on its insertion cross-entropy.
+    let ce = |sgn: &hatn_model::net::Sgn| -> f64 {
+        let n = hatn_model::model::nodes_in(&d, &idx);
+        let out = sgn.valid().forward(&hatn_model::model::sgn_batch(
+            &d,
+            &idx,
+            n,
+            &CpuBackend::Flex.device(),
+        ));
+        let p = hatn_model::model::to_vec(out.insertion_logp).expect("tensor");
+        let mut sum = 0.0;
+        let mut n = 0;
+        for (r, &i) in idx.iter().enumerate() {
+            if let Ok(l) = usize::try_from(d.label[i]) {
+                sum -= f64::from(p[r * n + l]);
+                n += 1;
+            }
+        }
+        sum / f64::from(n.max(1))
+    };
+    let ce0 = ce(&sgn);
+    let mut edn0 = None;
+    let mut edn_last = 0.0;
+    for _ in 0..300 {
+        sgn = sgn_step(sgn, &mut o1, &d, &idx, &cfg, &device).0;
+        let (next, loss) = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-2, &device);
+        edn = next;
+        edn0.get_or_insert(loss);
+        edn_last = loss;
+    }
+    let ce1 = ce(&sgn);
+    let edn0 = edn0.unwrap_or(f64::NAN);
+    assert!(ce1 < ce0 / 10.0, "insertion CE {ce0} -> {ce1}");
+    assert!(edn_last < edn0 / 10.0, "EDN loss {edn0} -> {edn_last}");
+}
+
+fn tiny_trained(d: &Dataset, seed: u64) -> Hatn {
+    let mut cfg = HatnConfig::tiny();
+    cfg.train.seed = seed;
+    cfg.train.sgn_epochs = 1;
+    cfg.train.edn_epochs = 1;
+    cfg.train.edn_epochs_predicted_goal = 1;
+    train(&cfg, d, d, CpuBackend::Flex, &mut Quiet, &mut |_| Ok(())).expect("training")
+}
+
+#[test]
+fn same_seed_same_weights_and_a_saved_model_reloads_to_identical_predictions() {
+    let (map, rec) = scene(5, 60.0);
+    let d = dataset(&map, &rec, 10);
+    assert!(d.n > 0);
+    let idx: Vec<usize> = (0..d.n.min(64)).collect();
+    let a = tiny_trained(&d, 11);
+    let b = tiny_trained(&d, 11);
+    let pa = a.predict(&d, &idx, 32).expect("predicting");
+    assert_eq!(pa, b.predict(&d, &idx, 32).expect("predicting"));
+    let c = tiny_trained(&d, 12);
+    assert_ne!(pa, c.predict(&d, &idx, 32).expect("predicting"));
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    a.save(dir.path()).expect("saving");
+    let back = Hatn::load(dir.path(), CpuBackend::Flex.device()).expect("loading");
+    assert_eq!(pa, back.predict(&d, &idx, 32).expect("predicting"));
+    for p in &pa {
+        let sum: f32 = p.insertion.iter().sum();
+        assert!(
+            (sum - 1.0).abs() < 1e-4,
+            "insertion probabilities sum to {sum}"
+        );
+    }
+}
+
+#[test]
+fn a_mismatched_model_directory_is_one_clear_error() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let device = CpuBackend::Flex.device();
+    let small = Hatn::new(HatnConfig::tiny(), device.clone());
+    small.save(dir.path()).expect("saving");
+    // Sizes in config.json that the weights do not have.
+    HatnConfig::default()
+        .save(&dir.path().join(hatn_model::model::CONFIG_FILE))
+        .expect("writing the config");
+    let err = Hatn::load(dir.path(), device.clone())
+        .err()
+        .expect("refused");
+    assert!(format!("{err:#}").contains("does not match"), "{err:#}");
+    let missing = Hatn::load(&dir.path().join("nope"), device)
+        .err()
+        .expect("refused");
+    assert!(
+        format!("{missing:#}").contains("no model directory"),
+        "{missing:#}"
+    );
+}
+
+/// Cuts every track of a recording after `frame`: what an online system has seen by then.
+fn up_to(rec: &Recording, frame: i64) -> Recording {
+    let mut out = rec.clone();
+    for t in &mut out.tracks {
+        t.points.retain(|p| p.frame <= frame);
+    }
+    out
+}
+
+#[test]
+fn features_come_from_the_past_only() {
+    let (map, rec) = scene(9, 90.0);
+    let mut routing = Routing::inferred(&map, &rec);
+    let mut checked = 0;
+    let mut with_conflicts = 0;
+    for w in windows(&rec, 10).into_iter().step_by(7).take(40) {
+        let Some(scene_full) = build_scene(&mut routing, w, &SceneConfig::default()) else {
+            continue;
+        };
+        let full = Sample::of(
+            &routing,
+            &scene_full,
+            &SemanticGraph::from_scene(&scene_full, &routing),
+        )
+        .expect("a sample");
+        // The same instant in a recording that ends there, as the daemon's history sees it.
+        let past = up_to(&rec, scene_full.frame);
+        let mut r2 = Routing::inferred(&map, &past);
+        let s2 =
+            build_scene(&mut r2, w, &SceneConfig::default()).expect("same route from the past");
+        let g2 = SemanticGraph::from_scene(&s2, &r2);
+        assert_eq!(full.sgn, sgn_input(&g2), "SGN input at frame {}", s2.frame);
+        let track = &past.tracks[w.track];
+        let first = w.current + 1 - hatn_types::T_H;
+        let edn = edn_input(
+            &map.path(s2.route.path).line,
+            &track.points[first..=w.current],
+            &s2.route.frenet[first..=w.current],
+        )
+        .expect("an EDN input");
+        assert_eq!(full.edn, edn, "EDN input at frame {}", s2.frame);
+        checked += 1;
+        with_conflicts += usize::from(!s2.conflicts.is_empty());
+    }
+    assert!(
+        checked >= 10 && with_conflicts > 0,
+        "{checked} checked, {with_conflicts} with conflicts"
+    );
+}
