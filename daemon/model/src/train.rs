@@ -2,7 +2,8 @@
 //! then a few EDN epochs on the trained SGN's goals. Each stage validates every epoch, keeps its
 //! best weights and stops early after `patience` epochs without improvement. Batches are drawn
 //! in an order fixed by the seed, and weights are initialised from the device seed, so the same
-//! seed and data give the same weights.
+//! seed and data give the same weights. burn keeps one generator per device for the whole
+//! process: that holds while nothing else in the process draws from it during `train`.
 
 use std::time::Instant;
 

@@ -12,6 +12,10 @@ use hatn_model::features::{edn_input, sgn_input};
 use hatn_model::train::{Quiet, edn_step, sgn_step, train};
 use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
 
+/// burn's device seed is one generator per device for the whole process, so tests that
+/// initialise weights take turns (as one `hatn train` process does by construction).
+static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn scene(seed: u64, secs: f64) -> (Map, Recording) {
     let sim = simulate(&SimConfig {
         scene: SceneKind::Intersection,
@@ -38,18 +42,25 @@ fn dataset(map: &Map, rec: &Recording, stride: usize) -> Dataset {
 /// Rows with an insertion label beyond the ego's own DIA first (they exercise the attention).
 fn handful(d: &Dataset, n: usize) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..d.n).filter(|&i| d.label[i] > 0).take(n / 2).collect();
-    idx.extend((0..d.n).filter(|i| !idx.contains(i)).take(n - idx.len()));
+    let rest: Vec<usize> = (0..d.n)
+        .filter(|i| !idx.contains(i))
+        .take(n - idx.len())
+        .collect();
+    idx.extend(rest);
     idx
 }
 
 #[test]
 fn a_tiny_model_overfits_a_handful_of_samples() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let (map, rec) = scene(3, 120.0);
     let d = dataset(&map, &rec, 10);
     assert!(d.n >= 8, "only {} samples", d.n);
     let idx = handful(&d, 8);
     let mut cfg = HatnConfig::tiny();
     cfg.train.sgn_lr = 1e-2;
+    // Weigh the insertion term up: the goal NLL would otherwise take most of the few steps.
+    cfg.sgn.beta = 5.0;
     let device = CpuBackend::Flex.device().autodiff();
     device.seed(7);
     let model = Hatn::new(cfg.clone(), device.clone());
@@ -69,19 +80,19 @@ fn a_tiny_model_overfits_a_handful_of_samples() {
         ));
         let p = hatn_model::model::to_vec(out.insertion_logp).expect("tensor");
         let mut sum = 0.0;
-        let mut n = 0;
+        let mut labelled = 0u32;
         for (r, &i) in idx.iter().enumerate() {
             if let Ok(l) = usize::try_from(d.label[i]) {
                 sum -= f64::from(p[r * n + l]);
-                n += 1;
+                labelled += 1;
             }
         }
-        sum / f64::from(n.max(1))
+        sum / f64::from(labelled.max(1))
     };
     let ce0 = ce(&sgn);
     let mut edn0 = None;
     let mut edn_last = 0.0;
-    for _ in 0..300 {
+    for _ in 0..600 {
         sgn = sgn_step(sgn, &mut o1, &d, &idx, &cfg, &device).0;
         let (next, loss) = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-2, &device);
         edn = next;
@@ -105,6 +116,7 @@ fn tiny_trained(d: &Dataset, seed: u64) -> Hatn {
 
 #[test]
 fn same_seed_same_weights_and_a_saved_model_reloads_to_identical_predictions() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let (map, rec) = scene(5, 60.0);
     let d = dataset(&map, &rec, 10);
     assert!(d.n > 0);
@@ -131,6 +143,7 @@ fn same_seed_same_weights_and_a_saved_model_reloads_to_identical_predictions() {
 
 #[test]
 fn a_mismatched_model_directory_is_one_clear_error() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let device = CpuBackend::Flex.device();
     let small = Hatn::new(HatnConfig::tiny(), device.clone());
