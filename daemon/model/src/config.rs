@@ -127,7 +127,7 @@ impl HatnConfig {
             "sgn sizes must be positive"
         );
         anyhow::ensure!(
-            s.heads > 0 && s.embed % s.heads == 0,
+            s.heads > 0 && s.embed.is_multiple_of(s.heads),
             "sgn.embed ({}) must be a multiple of sgn.heads ({})",
             s.embed,
             s.heads

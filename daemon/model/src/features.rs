@@ -77,9 +77,9 @@ pub fn sgn_input(g: &SemanticGraph) -> SgnInput {
                 continue;
             }
             let at = n * per_node + k * SGN_IN;
-            for j in 0..NODE_FEATURES {
-                out.abs[at + j] = (g.abs[n][k][j] / SGN_SCALE[j]).clamp(-CLAMP, CLAMP);
-                out.rel[at + j] = (g.rel[n][k][j] / SGN_SCALE[j]).clamp(-CLAMP, CLAMP);
+            for (j, scale) in SGN_SCALE.iter().enumerate() {
+                out.abs[at + j] = (g.abs[n][k][j] / scale).clamp(-CLAMP, CLAMP);
+                out.rel[at + j] = (g.rel[n][k][j] / scale).clamp(-CLAMP, CLAMP);
             }
             out.abs[at + NODE_FEATURES] = 1.0;
             out.rel[at + NODE_FEATURES] = 1.0;
