@@ -1,6 +1,7 @@
 //! `hatn demo` from scratch, and the online score of a replay against `hatn eval` on the same
 //! recording: both score the same samples with the served predictor (path_cv when hatnd has
-//! the map, constant velocity without), so they must agree within 1%.
+//! the map, constant velocity without), so they must agree within 1%; with the learned model
+//! (`--model`) online and offline run the same code on the same inputs, so within 1e-4 m.
 
 #![allow(clippy::unwrap_used)]
 
@@ -24,6 +25,16 @@ fn demo_then_replay_matches_eval_within_one_percent() {
     assert!(num(&demo, &["replay", "latency", "p99_us"]) > 0.0);
     let picture = demo["picture"].as_str().unwrap();
     assert!(Path::new(picture).is_file());
+    // The demo serves its built-in model, and scores it offline beside what hatnd served.
+    assert!(num(&demo, &["replay", "model_predictions"]) > 0.0);
+    for metric in ["ade_3s", "ade_0_3s"] {
+        let online = num(&demo, &["replay", "online", metric]);
+        let offline = num(&demo, &["replay", "offline_hatn", metric]);
+        assert!(
+            (online - offline).abs() < 1e-4,
+            "demo {metric}: {online} vs {offline}"
+        );
+    }
 
     let map = dir.join("maps/SIM_Intersection.osm").display().to_string();
     let tracks = dir
@@ -60,6 +71,31 @@ fn demo_then_replay_matches_eval_within_one_percent() {
                 "{metric} ({method}): online {online} vs eval {offline}"
             );
         }
+    }
+
+    // The learned model: hatnd --model against `hatn eval --model --route inferred`.
+    let model = dir.join("model").display().to_string();
+    let eval = hatn_json(&[
+        "eval", "--map", &map, "--tracks", &tracks, "--model", &model, "--route", "inferred",
+        "--json",
+    ]);
+    let prefix = unique_prefix("replay");
+    let _d = Daemon::start_with(&prefix, &["--map", &map, "--model", &model]);
+    let replay = hatn_json(&[
+        "replay", "--map", &map, "--tracks", &tracks, "--rate", "max", "--json", "--prefix",
+        &prefix, "--model", &model,
+    ]);
+    assert_eq!(num(&replay, &["unanswered"]), 0.0);
+    assert_eq!(num(&replay, &["missing_predictions"]), 0.0);
+    assert!(num(&replay, &["model_predictions"]) > 0.0);
+    for metric in ["ade_3s", "fde_3s", "ade_0_3s", "fde_0_3s"] {
+        let online = num(&replay, &["online", metric]);
+        let offline = num(&eval, &["methods", "hatn", metric]);
+        eprintln!("{metric}: online {online:.6} m, hatn eval hatn {offline:.6} m");
+        assert!(
+            (online - offline).abs() < 1e-4,
+            "{metric} (hatn): online {online} vs eval {offline}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

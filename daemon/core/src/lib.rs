@@ -13,6 +13,7 @@ pub mod data;
 pub mod engine;
 pub mod eval;
 pub mod frenet;
+pub mod learned;
 pub mod map;
 pub mod scene;
 

@@ -10,7 +10,8 @@
 //! - `P/heartbeat`: publish-subscribe of [`Heartbeat`], after every frame and every
 //!   `heartbeat_ms` when idle; clients judge staleness and restarts by it.
 //!
-//! The service knows nothing of models: it hands snapshots to the [`Engine`] and publishes what
+//! The service holds the loaded model but runs no network itself: it hands snapshots to the
+//! [`Engine`] (with [`HatnPredictor`] under `--model`) and publishes what
 //! it writes. Frames are written in place in the loaned shared-memory sample (~150 KiB, never
 //! on the stack).
 
@@ -18,7 +19,6 @@ pub mod config;
 mod ports;
 
 use std::hash::{BuildHasher, Hasher};
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -31,7 +31,10 @@ use iceoryx2::prelude::*;
 pub use config::{ServiceConfig, Settings};
 pub use ports::{Ipc, MAX_CLIENTS, MAX_PERCEPTION_WRITERS};
 
-use hatn_core::engine::{ConstantVelocity, Engine, PathCv, Predictor, SnapshotRejection};
+use hatn_core::engine::{
+    ConstantVelocity, Engine, HatnPredictor, PathCv, Predictor, SnapshotRejection,
+};
+use hatn_core::learned::LearnedModel;
 use hatn_core::map::Map;
 
 /// Everything hatnd loads before it opens any IPC; a failure here is the one line it refuses
@@ -39,6 +42,7 @@ use hatn_core::map::Map;
 pub struct Loaded {
     pub config: ServiceConfig,
     pub map: Option<Arc<Map>>,
+    pub model: Option<Arc<LearnedModel>>,
 }
 
 /// Loads the map and checks the model directory.
@@ -56,22 +60,21 @@ pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
         }
         None => None,
     };
-    if let Some(dir) = &config.model {
-        check_model_dir(dir)?;
-    }
-    Ok(Loaded { config, map })
-}
-
-fn check_model_dir(dir: &Path) -> anyhow::Result<()> {
-    if !dir.is_dir() {
-        bail!("model {}: not a directory", dir.display());
-    }
-    // The learned model (SGN/EDN/MEKF) is not in this build yet; serving the map-based
-    // predictor while the operator asked for a model would hide that.
-    bail!(
-        "model {}: learned models are not supported by this build yet (start without --model to serve constant speed along inferred paths, or constant velocity without --map)",
-        dir.display()
-    )
+    let model = match &config.model {
+        Some(dir) => {
+            if map.is_none() {
+                bail!(
+                    "model {}: the learned model needs the map its scenes are built on (--map)",
+                    dir.display()
+                );
+            }
+            let m = LearnedModel::load(dir).with_context(|| format!("model {}", dir.display()))?;
+            tracing::info!(model = %dir.display(), "model loaded");
+            Some(Arc::new(m))
+        }
+        None => None,
+    };
+    Ok(Loaded { config, map, model })
 }
 
 /// How [`run`] is stopped.
@@ -99,13 +102,18 @@ pub struct RunSummary {
 /// online); without one, constant velocity.
 pub fn run(loaded: Loaded, opts: RunOptions) -> anyhow::Result<RunSummary> {
     const THREAD: &str = "starting the engine's second thread";
-    match loaded.map.clone() {
-        Some(map) => {
+    match (loaded.map.clone(), loaded.model.clone()) {
+        (Some(map), Some(model)) => {
+            let predictor = HatnPredictor::new(model, PathCv::default());
+            let engine = Engine::new(loaded.config.engine, predictor, Some(map)).context(THREAD)?;
+            serve(&loaded.config, engine, opts)
+        }
+        (Some(map), None) => {
             let engine =
                 Engine::new(loaded.config.engine, PathCv::default(), Some(map)).context(THREAD)?;
             serve(&loaded.config, engine, opts)
         }
-        None => {
+        (None, _) => {
             let engine = Engine::new(loaded.config.engine, ConstantVelocity::default(), None)
                 .context(THREAD)?;
             serve(&loaded.config, engine, opts)

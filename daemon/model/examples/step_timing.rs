@@ -1,6 +1,6 @@
 //! Times one training step (SGN and EDN, default sizes, batch of the default config) on each
 //! CPU backend, on samples of the recordings given:
-//! `cargo run --release -p hatn-model --example step_timing -- MAP.osm TRACKS.csv`
+//! `cargo run --release -p hatn-model --features ndarray --example step_timing -- MAP.osm TRACKS.csv`
 
 use std::path::PathBuf;
 use std::time::Instant;

@@ -9,7 +9,7 @@ use hatn_core::eval::assign_recording;
 use hatn_core::map::Map;
 use hatn_core::scene::{EgoScene, MAX_NODES, Routing, SceneConfig, SemanticGraph, build_scene};
 
-use crate::features::{EDN_IN, SGN_IN, SgnInput, edn_input, edn_targets, sgn_input};
+use hatn_core::learned::features::{EDN_IN, SGN_IN, SgnInput, edn_targets, model_inputs};
 
 /// One sample's inputs (past only) and labels (future).
 #[derive(Debug, Clone, PartialEq)]
@@ -30,16 +30,8 @@ impl Sample {
     /// The inputs of one ego scene and its graph. Labels are read from the graph (future) and
     /// from `scene.route` (the oracle route when the routing is oracle).
     pub fn of(routing: &Routing, scene: &EgoScene, graph: &SemanticGraph) -> Option<Self> {
-        let track = &routing.rec.tracks[scene.window.track];
         let now = scene.window.current;
-        let first = (now + 1).checked_sub(T_H)?;
-        let line = &routing.map.path(scene.route.path).line;
-        let edn = edn_input(
-            line,
-            track.points.get(first..=now)?,
-            scene.route.frenet.get(first..=now)?,
-        )?;
-        let sgn = sgn_input(graph);
+        let (sgn, edn) = model_inputs(routing, scene, graph)?;
         let mut goal = vec![0.0; MAX_NODES];
         let mut goal_mask = vec![0.0; MAX_NODES];
         for (n, g) in graph.goal.iter().enumerate().take(MAX_NODES) {

@@ -6,16 +6,14 @@
 //! Backend: see [`model::CpuBackend`]; training runs on burn-flex by default (measured faster
 //! than burn-ndarray on one training step, see the commit that chose it).
 
-pub mod config;
 pub mod dataset;
-pub mod features;
 pub mod model;
 pub mod net;
-pub mod predictor;
 pub mod train;
 
-pub use config::HatnConfig;
 pub use dataset::{Dataset, Sample};
+pub use hatn_core::learned::config::HatnConfig;
+pub use hatn_core::learned::{config, features};
 pub use model::{CpuBackend, Hatn, Prediction};
 
 /// The burn this crate is built on, so users name the same one.

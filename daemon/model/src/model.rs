@@ -7,13 +7,14 @@ use anyhow::Context as _;
 use burn::prelude::*;
 use hatn_types::{T_F, T_H};
 
-use crate::config::HatnConfig;
 use crate::dataset::Dataset;
-use crate::features::{EDN_IN, SGN_IN};
 use crate::net::{Edn, Sgn, SgnBatch, SgnOutput};
+use hatn_core::learned::config::HatnConfig;
+use hatn_core::learned::features::{EDN_IN, SGN_IN};
 use hatn_core::scene::MAX_NODES;
 
-pub const CONFIG_FILE: &str = "config.json";
+pub use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
+use hatn_core::learned::weights::WeightFile;
 pub const SGN_FILE: &str = "sgn.bpk";
 pub const EDN_FILE: &str = "edn.bpk";
 
@@ -22,6 +23,7 @@ pub const EDN_FILE: &str = "edn.bpk";
 pub enum CpuBackend {
     #[default]
     Flex,
+    #[cfg(feature = "ndarray")]
     Ndarray,
 }
 
@@ -30,6 +32,7 @@ impl CpuBackend {
         match self {
             CpuBackend::Flex => Device::flex(),
             // Deprecated upstream in favour of flex; kept to measure the two against each other.
+            #[cfg(feature = "ndarray")]
             #[allow(deprecated)]
             CpuBackend::Ndarray => Device::ndarray(),
         }
@@ -38,6 +41,7 @@ impl CpuBackend {
     pub fn name(self) -> &'static str {
         match self {
             CpuBackend::Flex => "flex",
+            #[cfg(feature = "ndarray")]
             CpuBackend::Ndarray => "ndarray",
         }
     }
@@ -177,7 +181,15 @@ impl Hatn {
             .clone()
             .save_file(dir.join(EDN_FILE))
             .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", dir.join(EDN_FILE).display()))?;
-        Ok(())
+        self.weight_file()?.save(&dir.join(WEIGHTS_FILE))
+    }
+
+    /// The weights as hatnd serves them (`weights.bin`).
+    pub fn weight_file(&self) -> anyhow::Result<WeightFile> {
+        let mut w = WeightFile::default();
+        self.sgn.export(&mut w)?;
+        self.edn.export(&mut w)?;
+        Ok(w)
     }
 
     /// Loads a model directory for inference on `device` (no autodiff).

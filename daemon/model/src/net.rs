@@ -29,14 +29,12 @@ use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, tanh};
 use hatn_types::{T_F, T_H};
 
-use crate::config::{EdnConfig, SgnConfig};
-use crate::features::{EDN_IN, GOAL_SCALE, SGN_IN};
+use hatn_core::learned::config::{EdnConfig, SgnConfig};
+use hatn_core::learned::features::{EDN_IN, GOAL_SCALE, SGN_IN};
+// Shared with the served forward pass, so the two cannot disagree.
+use hatn_core::learned::net::{DECODER_IN, LOG_SIGMA_MAX, LOG_SIGMA_MIN, MASKED, RESIDUAL_SCALE};
+use hatn_core::learned::weights::WeightFile;
 use hatn_core::scene::MAX_NODES;
-
-/// Log-probability floor for masked logits (finite, so 0 · floor stays 0).
-const MASKED: f32 = -1.0e4;
-const LOG_SIGMA_MIN: f32 = -4.0;
-const LOG_SIGMA_MAX: f32 = 3.0;
 
 #[derive(Module, Debug)]
 pub struct Sgn {
@@ -146,6 +144,72 @@ impl Sgn {
     }
 }
 
+impl Sgn {
+    /// The weights under the names the served networks read (`hatn_core::learned::net`).
+    pub fn export(&self, w: &mut WeightFile) -> anyhow::Result<()> {
+        export_gru(w, "sgn.f1_rec", &self.f1_rec)?;
+        export_gru(w, "sgn.f2_rec", &self.f2_rec)?;
+        for (name, l) in [
+            ("sgn.f1_enc", &self.f1_enc),
+            ("sgn.f2_enc", &self.f2_enc),
+            ("sgn.f4_enc", &self.f4_enc),
+            ("sgn.f3_enc", &self.f3_enc),
+            ("sgn.f1_out", &self.f1_out),
+            ("sgn.f2_out", &self.f2_out),
+            ("sgn.attention.query", &self.attention.query),
+            ("sgn.attention.key", &self.attention.key),
+            ("sgn.attention.value", &self.attention.value),
+            ("sgn.attention.output", &self.attention.output),
+        ] {
+            export_linear(w, name, l)?;
+        }
+        Ok(())
+    }
+}
+
+impl Edn {
+    pub fn export(&self, w: &mut WeightFile) -> anyhow::Result<()> {
+        export_gru(w, "edn.encoder", &self.encoder)?;
+        export_gru(w, "edn.decoder", &self.decoder)?;
+        export_linear(w, "edn.dense1", &self.dense1)?;
+        export_linear(w, "edn.dense2", &self.dense2)?;
+        export_linear(w, "edn.output", &self.output)
+    }
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> anyhow::Result<(Vec<usize>, Vec<f32>)> {
+    let shape = t.dims().to_vec();
+    let v = t
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading a weight: {e:?}"))?;
+    Ok((shape, v))
+}
+
+fn export_linear(w: &mut WeightFile, name: &str, l: &Linear) -> anyhow::Result<()> {
+    let (shape, v) = values(l.weight.val())?;
+    w.insert(format!("{name}.weight"), shape, v);
+    let bias = l
+        .bias
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("{name} has no bias"))?;
+    let (shape, v) = values(bias.val())?;
+    w.insert(format!("{name}.bias"), shape, v);
+    Ok(())
+}
+
+fn export_gru(w: &mut WeightFile, name: &str, g: &Gru) -> anyhow::Result<()> {
+    for (gate, c) in [
+        ("update", &g.update_gate),
+        ("reset", &g.reset_gate),
+        ("new", &g.new_gate),
+    ] {
+        export_linear(w, &format!("{name}.{gate}.input"), &c.input_transform)?;
+        export_linear(w, &format!("{name}.{gate}.hidden"), &c.hidden_transform)?;
+    }
+    Ok(())
+}
+
 /// SGN loss terms (means over what is labelled).
 pub struct SgnLoss {
     pub total: Tensor<1>,
@@ -193,12 +257,6 @@ pub struct Edn {
     dense2: Linear,
     output: Linear,
 }
-
-/// Scale of the decoder's output: the change of the increment per step (m), small.
-const RESIDUAL_SCALE: f32 = 0.1;
-
-/// Decoder input: previous increment (2), goal (1), decoding step (1).
-const DECODER_IN: usize = 4;
 
 impl Edn {
     pub fn new(c: &EdnConfig, device: &Device) -> Self {

@@ -13,10 +13,10 @@ use burn::prelude::*;
 use hatn_types::T_F;
 use serde::Serialize;
 
-use crate::config::HatnConfig;
 use crate::dataset::Dataset;
 use crate::model::{CpuBackend, Hatn, edn_history, node_rows, nodes_in, rows, sgn_batch, to_vec};
 use crate::net::{Edn, Sgn, edn_loss, sgn_loss};
+use hatn_core::learned::config::HatnConfig;
 
 /// One line of the JSON-lines training log.
 #[derive(Debug, Clone, Serialize)]

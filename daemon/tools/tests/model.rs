@@ -214,3 +214,88 @@ fn features_come_from_the_past_only() {
         "{checked} checked, {with_conflicts} with conflicts"
     );
 }
+
+/// The served forward pass (plain f32, `weights.bin`) against burn's on the same weights.
+fn assert_served_matches_burn(model: &Hatn, d: &Dataset, idx: &[usize]) {
+    use hatn_core::learned::LearnedModel;
+    use hatn_core::learned::features::SgnInput;
+    use hatn_core::learned::net::Scratch;
+    use hatn_core::scene::MAX_NODES;
+    let served = LearnedModel::from_weights(
+        model.config.clone(),
+        model.weight_file().expect("exporting"),
+    )
+    .expect("the exported weights load");
+    let burn = model.predict(d, idx, 32).expect("predicting");
+    let mut s = Scratch::default();
+    let per = MAX_NODES * hatn_types::T_H * hatn_core::learned::features::SGN_IN;
+    let edn_row = Dataset::EDN_ROW;
+    let mut worst_pos = 0.0f32;
+    for (p, &i) in burn.iter().zip(idx) {
+        let sgn = SgnInput {
+            abs: d.abs[i * per..(i + 1) * per].to_vec(),
+            rel: d.rel[i * per..(i + 1) * per].to_vec(),
+            node: d.node[i * MAX_NODES..(i + 1) * MAX_NODES].to_vec(),
+            candidate: d.candidate[i * MAX_NODES..(i + 1) * MAX_NODES].to_vec(),
+        };
+        let (intention, inc) = served.predict(&sgn, &d.edn[i * edn_row..(i + 1) * edn_row], &mut s);
+        for (a, b) in intention.insertion.iter().zip(&p.insertion) {
+            assert!((a - b).abs() < 1e-4, "insertion {a} vs {b}");
+        }
+        assert!(
+            (intention.goal_mean_m() - p.goal_m).abs() < 1e-3,
+            "goal {} vs {}",
+            intention.goal_mean_m(),
+            p.goal_m
+        );
+        // Positions along the path are the running sums of the increments.
+        let (mut sa, mut sb) = ([0.0f32; 2], [0.0f32; 2]);
+        for k in 0..hatn_types::T_F {
+            for c in 0..2 {
+                sa[c] += inc[2 * k + c];
+                sb[c] += p.increments[2 * k + c];
+            }
+            worst_pos = worst_pos.max(((sa[0] - sb[0]).powi(2) + (sa[1] - sb[1]).powi(2)).sqrt());
+        }
+    }
+    assert!(
+        worst_pos < 1e-4,
+        "served and burn positions differ by {worst_pos} m"
+    );
+}
+
+#[test]
+fn the_served_forward_pass_matches_burn() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, rec) = scene(4, 90.0);
+    let d = dataset(&map, &rec, 5);
+    assert!(d.n > 20, "only {} samples", d.n);
+    let idx: Vec<usize> = (0..d.n).collect();
+    // Trained a little (weights away from their initialisation), default sizes and tiny ones.
+    assert_served_matches_burn(&tiny_trained(&d, 3), &d, &idx);
+    let device = CpuBackend::Flex.device();
+    device.seed(5);
+    assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device), &d, &idx);
+}
+
+#[test]
+fn a_saved_model_serves_from_its_weight_file() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = Hatn::new(HatnConfig::tiny(), CpuBackend::Flex.device());
+    model.save(dir.path()).expect("saving");
+    hatn_core::learned::LearnedModel::load(dir.path()).expect("the served copy loads");
+    // A config that does not match the weights is refused by name.
+    HatnConfig::default()
+        .save(&dir.path().join(hatn_model::model::CONFIG_FILE))
+        .expect("writing the config");
+    let err = hatn_core::learned::LearnedModel::load(dir.path()).expect_err("refused");
+    assert!(format!("{err:#}").contains("does not match"), "{err:#}");
+    std::fs::write(
+        dir.path().join(hatn_model::model::WEIGHTS_FILE),
+        b"HATNWTS1\x01",
+    )
+    .expect("writing");
+    let err = hatn_core::learned::LearnedModel::load(dir.path()).expect_err("refused");
+    assert!(format!("{err:#}").contains("weights.bin"), "{err:#}");
+}

@@ -8,6 +8,7 @@
 //! `ROUTE_INFERRED`); SGN/EDN/MEKF plug in behind the same trait, using [`TickView::map`].
 
 mod clock;
+mod learned;
 mod path_cv;
 pub mod path_follow;
 mod predictor;
@@ -26,6 +27,7 @@ use hatn_types::{
 
 use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
+pub use learned::HatnPredictor;
 pub use path_cv::PathCv;
 pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView, cv_trajectory};
 pub use tracks::{AgentTable, HISTORY_CAP, History, HistoryPoint, TrackedAgent};

@@ -43,10 +43,12 @@ pub enum Method {
     /// Constant speed along the most probable inferred path (what hatnd serves with a map).
     PathCv,
     Hatn,
+    /// The best (lowest ADE at 3 s) of the learned model's served modes.
+    HatnMin3,
 }
 
 impl Method {
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::Cv,
         Method::Idm,
         Method::FsmD,
@@ -55,6 +57,7 @@ impl Method {
         Method::RidgePath,
         Method::PathCv,
         Method::Hatn,
+        Method::HatnMin3,
     ];
 
     /// Key in the JSON output.
@@ -68,6 +71,7 @@ impl Method {
             Method::RidgePath => "ridge_path",
             Method::PathCv => "path_cv",
             Method::Hatn => "hatn",
+            Method::HatnMin3 => "hatn_min3",
         }
     }
 
@@ -82,6 +86,7 @@ impl Method {
             Method::RidgePath => "ridge_path",
             Method::PathCv => "path_cv",
             Method::Hatn => "HATN",
+            Method::HatnMin3 => "HATN min3",
         }
     }
 }
@@ -141,6 +146,15 @@ impl GraphStats {
     }
 }
 
+/// Mean displacement over the whole horizon.
+fn ade(pred: &Trajectory, truth: &Trajectory) -> f64 {
+    pred.iter()
+        .zip(truth)
+        .map(|(a, b)| (*a - *b).length())
+        .sum::<f64>()
+        / pred.len() as f64
+}
+
 fn bump(h: &mut Vec<usize>, i: usize) {
     if h.len() <= i {
         h.resize(i + 1, 0);
@@ -167,6 +181,8 @@ pub struct LearnedOutput {
     pub insertion: usize,
     /// The ego's predicted 3 s travelled distance (m).
     pub goal_m: f64,
+    /// The other served modes (scored with `trajectory` as `hatn_min3`).
+    pub alternatives: Vec<Trajectory>,
 }
 
 /// Intention scores of the learned predictor: insertion accuracy over graphs with a label, also
@@ -179,7 +195,7 @@ pub struct IntentionStats {
     pub right_with_choice: usize,
     pub goals: usize,
     pub goal_abs_err_sum: f64,
-    /// Samples the model could not take (scored as CV).
+    /// Samples the model could not take (scored as path_cv, what hatnd serves then).
     pub fallbacks: usize,
 }
 
@@ -226,7 +242,7 @@ impl EvalAccumulator {
             .iter()
             .map(|m| match m {
                 Method::Ridge | Method::RidgePath if !with_ridge => None,
-                Method::Hatn if !with_model => None,
+                Method::Hatn | Method::HatnMin3 if !with_model => None,
                 _ => Some(ErrorAccumulator::default()),
             })
             .collect();
@@ -276,7 +292,8 @@ struct Pending {
 }
 
 /// [`evaluate_recording`] with a learned predictor as the `hatn` column (and its intention
-/// scores): where it cannot predict (no route, or it refuses the sample) it is scored as CV.
+/// scores): where it cannot predict (no route, or it refuses the sample) it is scored as
+/// `path_cv`, hatnd's fallback.
 pub fn evaluate_recording_with(
     routing: &mut Routing,
     assigned: &[Option<(PathId, Vec<Frenet>)>],
@@ -315,7 +332,8 @@ pub fn evaluate_recording_with(
         if path_cv.is_none() {
             acc.path_cv_fallbacks += 1;
         }
-        acc.add(Method::PathCv, &path_cv.unwrap_or(cv), &truth);
+        let served_fallback = path_cv.unwrap_or(cv);
+        acc.add(Method::PathCv, &served_fallback, &truth);
         if let Some(r) = ridge
             && let Some(p) = RidgePlain::predict(&r.plain.model, track, w.current)
         {
@@ -330,7 +348,9 @@ pub fn evaluate_recording_with(
                 acc.add(m, &cv, &truth);
             }
             if learned.is_some() {
-                acc.add(Method::Hatn, &cv, &truth);
+                // What hatnd serves where the model does not: path_cv.
+                acc.add(Method::Hatn, &served_fallback, &truth);
+                acc.add(Method::HatnMin3, &served_fallback, &truth);
                 acc.intention.fallbacks += 1;
             }
             continue;
@@ -369,7 +389,8 @@ pub fn evaluate_recording_with(
                     goal: graph.goal.first().copied().flatten(),
                 });
             } else {
-                acc.add(Method::Hatn, &cv, &truth);
+                acc.add(Method::Hatn, &served_fallback, &truth);
+                acc.add(Method::HatnMin3, &served_fallback, &truth);
                 acc.intention.fallbacks += 1;
             }
         }
@@ -384,6 +405,11 @@ pub fn evaluate_recording_with(
         );
         for (p, o) in pending.iter().zip(&outs) {
             acc.add(Method::Hatn, &o.trajectory, &p.truth);
+            let best = std::iter::once(&o.trajectory)
+                .chain(&o.alternatives)
+                .min_by(|a, b| ade(a, &p.truth).total_cmp(&ade(b, &p.truth)))
+                .unwrap_or(&o.trajectory);
+            acc.add(Method::HatnMin3, best, &p.truth);
             let st = &mut acc.intention;
             if let Some(l) = p.label {
                 st.labelled += 1;

@@ -29,7 +29,7 @@ pub struct EvalReport {
     /// Insertion accuracy over the graphs with a choice (a candidate beyond the ego's own DIA).
     pub insertion_accuracy_with_choice: Option<f64>,
     pub goal_ade_m: Option<f64>,
-    /// Samples the learned model could not take (scored as CV in its column).
+    /// Samples the learned model could not take (scored as path_cv in its column).
     pub model_fallbacks: usize,
     /// How the linear baselines were fitted, when they were.
     pub ridge: Option<RidgeInfo>,
@@ -178,7 +178,7 @@ impl EvalReport {
         if self.methods.last().is_some_and(Option::is_some) {
             let _ = writeln!(
                 out,
-                "HATN: {} samples it could not take, scored as CV",
+                "HATN: {} samples it could not take, scored as path_cv (hatnd's fallback)",
                 self.model_fallbacks
             );
         }

@@ -20,6 +20,8 @@ use crate::render::style::track_color;
 use crate::render::{KeyItem, SceneRenderer, TrajectoryKind, VehicleShape, scene_key};
 use crate::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::data::{ReadOptions, Recording, read_file};
+use hatn_core::learned::LearnedModel;
+use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
 use hatn_core::map::Map;
 use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
@@ -49,6 +51,14 @@ pub struct DemoArgs {
     /// Directory for the scene files and the picture [default: <temp dir>/hatn-demo]
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// What hatnd serves: `builtin` (the default model, trained by `hatn train` on simulated
+    /// intersections; see `daemon/tools/models/README.md`), a model directory, or `none`
+    /// (constant speed along inferred paths).
+    #[arg(long, default_value = "builtin")]
+    pub model: String,
+    /// Model directory of the daemon child.
+    #[arg(long, hide = true)]
+    pub serve_model: Option<PathBuf>,
     /// Run as the daemon child (used when no hatnd binary sits beside hatn).
     #[arg(long, hide = true)]
     pub serve_prefix: Option<String>,
@@ -132,7 +142,11 @@ fn is_current(hatnd: &Path, exe: &Path) -> bool {
 /// Starts hatnd beside the current executable when it is as new as this one, else (none
 /// there, e.g. after `cargo run --bin hatn`, or an older one) this executable in daemon mode:
 /// the same service code.
-fn start_daemon(prefix: &str, map: Option<&Path>) -> anyhow::Result<(ChildDaemon, String)> {
+fn start_daemon(
+    prefix: &str,
+    map: Option<&Path>,
+    model: Option<&Path>,
+) -> anyhow::Result<(ChildDaemon, String)> {
     let exe = std::env::current_exe().context("finding the current executable")?;
     let hatnd = exe.with_file_name(format!("hatnd{}", std::env::consts::EXE_SUFFIX));
     let mut cmd;
@@ -143,12 +157,18 @@ fn start_daemon(prefix: &str, map: Option<&Path>) -> anyhow::Result<(ChildDaemon
         if let Some(m) = map {
             cmd.arg("--map").arg(m);
         }
+        if let Some(m) = model {
+            cmd.arg("--model").arg(m);
+        }
         how = hatnd.display().to_string();
     } else {
         cmd = Command::new(&exe);
         cmd.args(["demo", "--serve-prefix", prefix]);
         if let Some(m) = map {
             cmd.arg("--map").arg(m);
+        }
+        if let Some(m) = model {
+            cmd.arg("--serve-model").arg(m);
         }
         how = if hatnd.is_file() {
             format!(
@@ -168,8 +188,29 @@ fn start_daemon(prefix: &str, map: Option<&Path>) -> anyhow::Result<(ChildDaemon
     Ok((ChildDaemon { child }, how))
 }
 
+/// The default model's files, compiled in so the demo works from any directory.
+const BUILTIN_MODEL: [(&str, &[u8]); 2] = [
+    (
+        CONFIG_FILE,
+        include_bytes!("../../models/sim-intersection/config.json"),
+    ),
+    (
+        WEIGHTS_FILE,
+        include_bytes!("../../models/sim-intersection/weights.bin"),
+    ),
+];
+
+fn write_builtin_model(dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, bytes) in BUILTIN_MODEL {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(dir.to_path_buf())
+}
+
 /// Daemon mode: what hatnd does, inside this binary.
-fn serve_child(prefix: &str, map: Option<PathBuf>) -> anyhow::Result<()> {
+fn serve_child(prefix: &str, map: Option<PathBuf>, model: Option<PathBuf>) -> anyhow::Result<()> {
     // Problems only, as `hatnd --log warn` would print them.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new("warn"))
@@ -178,6 +219,7 @@ fn serve_child(prefix: &str, map: Option<PathBuf>) -> anyhow::Result<()> {
     let settings = Settings {
         prefix: Some(prefix.to_owned()),
         map,
+        model,
         ..Settings::default()
     };
     let loaded = service::load(ServiceConfig::resolve(settings)?)?;
@@ -301,7 +343,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     // iceoryx2's own console log: problems only.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     if let Some(prefix) = &args.serve_prefix {
-        return serve_child(prefix, args.map.clone());
+        return serve_child(prefix, args.map.clone(), args.serve_model.clone());
     }
     let out = args
         .out
@@ -318,9 +360,25 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         bail!("the scene has no vehicles");
     }
     let map = map.map(Arc::new);
+    let model_dir = match args.model.as_str() {
+        "none" => None,
+        "builtin" => Some(write_builtin_model(&out.join("model"))?),
+        dir => Some(PathBuf::from(dir)),
+    };
+    // Loaded here too, to score it offline beside what hatnd serves (and to fail early).
+    let model = match &model_dir {
+        Some(dir) => Some(
+            LearnedModel::load(dir)
+                .with_context(|| format!("loading --model {}", dir.display()))?,
+        ),
+        None => None,
+    };
+    if model.is_some() && map_path.is_none() {
+        bail!("the model needs the scene's map, which did not load");
+    }
 
     let prefix = format!("hatn-demo-{}", std::process::id());
-    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref())?;
+    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref(), model_dir.as_deref())?;
     let client = Client::connect(&ClientConfig {
         timeout: Duration::from_secs(20),
         ..ClientConfig::new(prefix.clone())
@@ -334,7 +392,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             return Err(e).context("connecting to the demo's hatnd");
         }
     };
-    let (report, kept) = replay::replay(
+    let (mut report, kept) = replay::replay(
         &mut client,
         map.as_deref(),
         &recs,
@@ -355,6 +413,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(5));
     }
     let ticks = client.last_heartbeat().map_or(0, |h| h.ticks);
+    if let (Some(model), Some(map)) = (&model, &map) {
+        report.offline_hatn = Some(replay::offline_hatn(map, &recs, model)?);
+    }
     drop(client);
     let stopped = daemon.stop();
 

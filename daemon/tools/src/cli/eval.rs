@@ -9,10 +9,10 @@ use hatn_core::data::{ReadOptions, read_recordings};
 use hatn_core::eval::{
     EvalAccumulator, EvalConfig, EvalReport, assign_recording, evaluate_recording_with, fit_ridge,
 };
+use hatn_core::learned::LearnedModel;
+use hatn_core::learned::eval::ModelColumn;
 use hatn_core::map::Map;
 use hatn_core::scene::{RouteMode, Routing};
-use hatn_model::predictor::EvalPredictor;
-use hatn_model::{CpuBackend, Hatn};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -29,9 +29,6 @@ pub struct EvalArgs {
     /// Directory of a trained HATN model (`hatn train --out`) to score beside the baselines.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// CPU backend of the model's forward pass.
-    #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
-    pub backend: CpuBackend,
     /// One sample every this many frames.
     #[arg(long, default_value_t = 10)]
     pub stride: usize,
@@ -62,7 +59,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let model = match &args.model {
         Some(dir) => Some(
-            Hatn::load(dir, args.backend.device())
+            LearnedModel::load(dir)
                 .with_context(|| format!("loading --model {}", dir.display()))?,
         ),
         None => None,
@@ -99,7 +96,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             RouteMode::Oracle => Routing::oracle(&map, rec, assigned.clone()),
             RouteMode::Inferred => Routing::inferred(&map, rec),
         };
-        let mut predictor = model.as_ref().map(|m| EvalPredictor::new(m, &map));
+        let mut predictor = model.as_ref().map(ModelColumn::new);
         evaluate_recording_with(
             &mut routing,
             &assigned,

@@ -21,10 +21,16 @@ use hatn_core::baselines::constant_velocity_observed;
 use hatn_core::data::windows::DEFAULT_STRIDE;
 use hatn_core::data::{ReadOptions, Recording, Window, read_file, windows};
 use hatn_core::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
-use hatn_core::eval::{ErrorAccumulator, ErrorSummary, assign_recording, future};
+use hatn_core::eval::{
+    ErrorAccumulator, ErrorSummary, EvalAccumulator, EvalConfig, Method, assign_recording,
+    evaluate_recording_with, future,
+};
+use hatn_core::learned::LearnedModel;
+use hatn_core::learned::eval::ModelColumn;
 use hatn_core::map::Map;
+use hatn_core::scene::Routing;
 use hatn_core::scene::motion::velocity;
-use hatn_core::scene::routes::{RouteInference, observations};
+use hatn_core::scene::routes::{RouteInference, RouteMode, observations};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
@@ -34,7 +40,8 @@ pub struct ReplayArgs {
     /// INTERACTION recording (.csv); files with several cases are replayed case after case.
     #[arg(long)]
     pub tracks: PathBuf,
-    /// Model directory hatnd serves (scored offline beside it; not available in this build).
+    /// Model directory hatnd serves: scored offline beside it (`hatn eval --model DIR
+    /// --route inferred` on the same samples), so the two can be compared.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Frames per second to publish (10 is real time), or `max` to go as fast as hatnd answers.
@@ -133,6 +140,8 @@ pub struct ReplayReport {
     pub offline_cv: Option<ErrorSummary>,
     /// With a map, `hatn eval`'s "path_cv" on the same samples (what hatnd serves with the map).
     pub offline_path_cv: Option<ErrorSummary>,
+    /// With `--model`, `hatn eval --route inferred`'s "hatn" on the same samples.
+    pub offline_hatn: Option<ErrorSummary>,
     /// Round trip as the client sees it: publish to the answering frame in hand.
     pub latency: Percentiles,
     /// hatnd's own time from receiving a snapshot to publishing its frame.
@@ -207,6 +216,7 @@ pub fn replay(
         mean_modes: 0.0,
         offline_cv: None,
         offline_path_cv: None,
+        offline_hatn: None,
         latency: Percentiles::default(),
         daemon_compute: Percentiles::default(),
         wall_s: 0.0,
@@ -442,6 +452,10 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
         out += &row("offline path_cv", r.offline_path_cv.as_ref());
         out += "\n";
     }
+    if r.offline_hatn.is_some() {
+        out += &row("offline hatn", r.offline_hatn.as_ref());
+        out += "\n";
+    }
     let l = &r.latency;
     out += &format!(
         "  latency seen by the client (us): p50 {:.0}  p90 {:.0}  p99 {:.0}  max {:.0}\n",
@@ -456,12 +470,13 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
-    if let Some(m) = &args.model {
-        bail!(
-            "--model {}: learned models are not available in this build yet (hatnd serves path_cv with a map, constant velocity without)",
-            m.display()
-        );
-    }
+    let model = match &args.model {
+        Some(dir) => Some(
+            LearnedModel::load(dir)
+                .with_context(|| format!("loading --model {}", dir.display()))?,
+        ),
+        None => None,
+    };
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let map =
         Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
@@ -477,7 +492,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         timeout: Duration::from_secs_f64(args.connect_timeout_s),
         ..ClientConfig::new(args.prefix.clone())
     })?;
-    let (report, _) = replay(
+    let (mut report, _) = replay(
         &mut client,
         Some(&map),
         &recs,
@@ -487,6 +502,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             keep_busiest: false,
         },
     )?;
+    if let Some(model) = &model {
+        report.offline_hatn = Some(offline_hatn(&map, &recs, model)?);
+    }
     if args.json {
         println!(
             "{}",
@@ -496,6 +514,42 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         println!("{}", text(&report, &args.prefix));
     }
     Ok(())
+}
+
+/// `hatn eval --model --route inferred`'s "hatn" column on `recs`: what hatnd should have served.
+pub fn offline_hatn(
+    map: &Map,
+    recs: &[Recording],
+    model: &LearnedModel,
+) -> anyhow::Result<ErrorSummary> {
+    let cfg = EvalConfig {
+        stride: DEFAULT_STRIDE,
+        route: RouteMode::Inferred,
+        ..EvalConfig::default()
+    };
+    let mut acc = EvalAccumulator::with_methods(false, true);
+    for rec in recs {
+        let assigned = assign_recording(map, rec);
+        let mut routing = Routing::inferred(map, rec);
+        let mut column = ModelColumn::new(model);
+        evaluate_recording_with(
+            &mut routing,
+            &assigned,
+            None,
+            Some(&mut column),
+            &cfg,
+            &mut acc,
+        )
+        .with_context(|| format!("scoring the model on {}", rec.name))?;
+    }
+    let i = Method::ALL
+        .iter()
+        .position(|&m| m == Method::Hatn)
+        .context("the hatn column")?;
+    acc.errors[i]
+        .as_ref()
+        .map(|e| e.summary())
+        .context("no hatn samples")
 }
 
 #[cfg(test)]

@@ -2,8 +2,9 @@
 //! from the past only (the T_H observations up to time t and the vehicle's reference path), and
 //! the labels, computed from the future (offline only).
 //!
-//! The offline dataset builder ([`crate::dataset`]) and the online predictor call the same
-//! [`sgn_input`] and [`edn_input`]; nothing here reads an observation after t.
+//! The offline dataset builder (`hatn-model`'s dataset), `hatn eval --model` and hatnd's
+//! learned predictor all call [`model_inputs`] (which calls [`sgn_input`] and [`edn_input`]);
+//! nothing here reads an observation after t.
 //!
 //! SGN input per node and step: the semantic graph's 9 features (`scene::graph`), scaled to
 //! order one ([`SGN_SCALE`], clamped to ±[`CLAMP`]), plus a 10th channel that is 1 where the step
@@ -24,10 +25,10 @@
 
 use hatn_types::{T_F, T_H};
 
-use hatn_core::data::TrackPoint;
-use hatn_core::frenet::{Frenet, Polyline, wrap_angle};
-use hatn_core::scene::motion::velocity_in;
-use hatn_core::scene::{Boundary, MAX_NODES, NODE_FEATURES, SemanticGraph};
+use crate::data::TrackPoint;
+use crate::frenet::{Frenet, Polyline, wrap_angle};
+use crate::scene::motion::velocity_in;
+use crate::scene::{Boundary, EgoScene, MAX_NODES, NODE_FEATURES, Routing, SemanticGraph};
 
 /// Channels per node and step seen by the SGN.
 pub const SGN_IN: usize = NODE_FEATURES + 1;
@@ -116,6 +117,25 @@ pub fn edn_input(line: &Polyline, past: &[TrackPoint], frenet: &[Frenet]) -> Opt
         ]);
     }
     Some(out)
+}
+
+/// Both networks' inputs for one ego scene and its graph, from the past only: the one call of
+/// training, evaluation and serving. `None` without T_H observations up to t.
+pub fn model_inputs(
+    routing: &Routing,
+    scene: &EgoScene,
+    graph: &SemanticGraph,
+) -> Option<(SgnInput, Vec<f32>)> {
+    let track = &routing.rec.tracks[scene.window.track];
+    let now = scene.window.current;
+    let first = (now + 1).checked_sub(T_H)?;
+    let line = &routing.map.path(scene.route.path).line;
+    let edn = edn_input(
+        line,
+        track.points.get(first..=now)?,
+        scene.route.frenet.get(first..=now)?,
+    )?;
+    Some((sgn_input(graph), edn))
 }
 
 /// The EDN targets `[T_F, 2]` (increments of s and d, m) from the Frenet coordinates of the

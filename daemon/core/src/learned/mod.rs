@@ -1,0 +1,15 @@
+//! HATN's learned networks where they are served: the model's config, the one feature function
+//! of training and serving ([`features`]), the serving weight file ([`weights`]) and the SGN and
+//! EDN forward passes in plain f32 ([`net`], [`model`]), without burn. Training, and the burn
+//! networks these are held to, live in `hatn-model`.
+
+pub mod config;
+pub mod eval;
+pub mod features;
+pub mod model;
+pub mod modes;
+pub mod net;
+pub mod weights;
+
+pub use config::HatnConfig;
+pub use model::LearnedModel;

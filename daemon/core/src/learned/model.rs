@@ -1,0 +1,73 @@
+//! A model directory as served: `config.json` and `weights.bin` (written by `hatn train`),
+//! evaluated by the plain-f32 networks of [`super::net`].
+
+use std::path::Path;
+
+use anyhow::Context as _;
+
+use super::config::HatnConfig;
+use super::features::SgnInput;
+use super::net::{Edn, Increments, Scratch, Sgn, SgnOutput, SgnSizes};
+use super::weights::WeightFile;
+
+pub const CONFIG_FILE: &str = "config.json";
+pub const WEIGHTS_FILE: &str = "weights.bin";
+
+/// The SGN and EDN of one model directory.
+#[derive(Debug, Clone)]
+pub struct LearnedModel {
+    pub config: HatnConfig,
+    pub sgn: Sgn,
+    pub edn: Edn,
+}
+
+impl LearnedModel {
+    /// Loads `dir`; every failure names the file and what is wrong with it.
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        anyhow::ensure!(dir.is_dir(), "no model directory at {}", dir.display());
+        let config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
+        let path = dir.join(WEIGHTS_FILE);
+        let weights = WeightFile::load(&path)?;
+        Self::from_weights(config, weights)
+            .with_context(|| format!("{} does not match {CONFIG_FILE}", path.display()))
+    }
+
+    /// Builds the networks from `weights`, which must hold exactly what `config` describes.
+    pub fn from_weights(config: HatnConfig, mut weights: WeightFile) -> anyhow::Result<Self> {
+        config.validate()?;
+        let c = &config.sgn;
+        let sizes = SgnSizes {
+            rnn_hidden: c.rnn_hidden,
+            embed: c.embed,
+            heads: c.heads,
+            latent: c.latent,
+            components: c.gmm_components,
+        };
+        let sgn = Sgn::load(&mut weights, sizes)?;
+        let edn = Edn::load(&mut weights, config.edn.rnn_hidden, config.edn.dense)?;
+        if let Some(extra) = weights
+            .order
+            .iter()
+            .find(|n| weights.tensors.contains_key(*n))
+        {
+            anyhow::bail!("unexpected tensor {extra}");
+        }
+        Ok(Self { config, sgn, edn })
+    }
+
+    /// SGN, then EDN toward node 0's expected goal: what `hatn eval --model` scores.
+    pub fn predict(
+        &self,
+        sgn_in: &SgnInput,
+        edn_in: &[f32],
+        s: &mut Scratch,
+    ) -> (SgnOutput, Increments) {
+        let mut intention = SgnOutput::default();
+        self.sgn.forward(sgn_in, s, &mut intention);
+        let mut inc = [0.0; hatn_types::T_F * 2];
+        self.edn.encode(edn_in, s);
+        self.edn
+            .decode(edn_in, intention.goal_mean_m(), s, &mut inc);
+        (intention, inc)
+    }
+}

@@ -1,0 +1,179 @@
+//! The modes served for one vehicle from the model, built by the same call in hatnd and in
+//! `hatn eval --model` (whose `hatn` column scores mode 0 and `hatn_min3` the best of them).
+//!
+//! - Mode 0: the EDN toward the SGN's expected goal (node 0's mixture mean) along the scene's
+//!   path (the most probable inferred route when serving).
+//! - Then one mode per other route candidate of route inference (the same mean goal, EDN input on
+//!   that path), with the candidate's probability.
+//! - Slots still free: the goal mixture's other components on the scene's path, most probable
+//!   first (weight at least [`MIN_COMPONENT_WEIGHT`], mean at least [`MIN_COMPONENT_SPREAD_M`]
+//!   from the mixture's), each with the route's probability times its weight, taken from mode 0.
+//!
+//! Probabilities sum to one. Mode 0 stays first even when a later mode is more probable: it is
+//! the expected trajectory of the most probable route, what a planner without mode logic wants.
+
+use glam::DVec2;
+use hatn_types::{MAX_MODES, T_F, T_H};
+
+use super::features::{decode, edn_input};
+use super::model::LearnedModel;
+use super::net::{Increments, Scratch, SgnOutput};
+use crate::Trajectory;
+use crate::data::TrackPoint;
+use crate::frenet::Frenet;
+use crate::map::{Map, PathId};
+use crate::scene::routes::{RouteCandidate, project_track};
+
+pub const MIN_COMPONENT_WEIGHT: f32 = 0.05;
+pub const MIN_COMPONENT_SPREAD_M: f32 = 1.0;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnedMode {
+    pub path: PathId,
+    pub probability: f32,
+    /// 3 s travelled distance this mode was decoded toward (m).
+    pub goal_m: f32,
+    pub trajectory: Trajectory,
+}
+
+impl Default for LearnedMode {
+    fn default() -> Self {
+        Self {
+            path: 0,
+            probability: 0.0,
+            goal_m: 0.0,
+            trajectory: [DVec2::ZERO; T_F],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModeSet {
+    pub n: usize,
+    pub modes: [LearnedMode; MAX_MODES],
+    pub intention: SgnOutput,
+}
+
+impl ModeSet {
+    pub fn modes(&self) -> &[LearnedMode] {
+        &self.modes[..self.n]
+    }
+}
+
+/// The ego's situation as the model sees it.
+pub struct ModeInputs<'a> {
+    pub map: &'a Map,
+    /// The scene's path, the current Frenet position on it, and the EDN input on it.
+    pub path: PathId,
+    pub now: Frenet,
+    pub edn: &'a [f32],
+    /// The last T_H observations (oldest first), for the EDN input on other paths.
+    pub past: &'a [TrackPoint],
+    /// Route inference's merged candidates, most probable first (may be empty).
+    pub routes: &'a [RouteCandidate],
+}
+
+/// Where a mode starts: its path, the current position on it, and the EDN input along it
+/// (whose context is in the scratch).
+#[derive(Clone, Copy)]
+struct Along<'a> {
+    path: PathId,
+    now: Frenet,
+    edn: &'a [f32],
+}
+
+fn decode_mode(
+    model: &LearnedModel,
+    map: &Map,
+    along: Along<'_>,
+    goal_m: f32,
+    probability: f32,
+    s: &mut Scratch,
+) -> LearnedMode {
+    let mut inc: Increments = [0.0; 2 * T_F];
+    model.edn.decode(along.edn, goal_m, s, &mut inc);
+    LearnedMode {
+        path: along.path,
+        probability,
+        goal_m,
+        trajectory: decode(&map.path(along.path).line, along.now, &inc),
+    }
+}
+
+/// Writes the modes of one vehicle (see the module docs) after running the SGN on `sgn_in`.
+pub fn learned_modes(
+    model: &LearnedModel,
+    sgn_in: &super::features::SgnInput,
+    x: &ModeInputs<'_>,
+    s: &mut Scratch,
+    out: &mut ModeSet,
+) {
+    model.sgn.forward(sgn_in, s, &mut out.intention);
+    let intention = out.intention;
+    let mean = intention.goal_mean_m();
+    let p_primary = x
+        .routes
+        .iter()
+        .find(|r| r.path == x.path)
+        .map_or(1.0, |r| r.probability as f32);
+    let primary = Along {
+        path: x.path,
+        now: x.now,
+        edn: x.edn,
+    };
+    model.edn.encode(x.edn, s);
+    out.modes[0] = decode_mode(model, x.map, primary, mean, p_primary, s);
+    out.n = 1;
+    if p_primary < 1.0 {
+        for r in x.routes.iter().filter(|r| r.path != x.path) {
+            if out.n == MAX_MODES || x.past.len() != T_H {
+                break;
+            }
+            let line = &x.map.path(r.path).line;
+            let frenet = project_track(line, x.past);
+            let Some(edn) = edn_input(line, x.past, &frenet) else {
+                continue;
+            };
+            model.edn.encode(&edn, s);
+            let along = Along {
+                path: r.path,
+                now: frenet[T_H - 1],
+                edn: &edn,
+            };
+            out.modes[out.n] = decode_mode(model, x.map, along, mean, r.probability as f32, s);
+            out.n += 1;
+        }
+    }
+    if out.n < MAX_MODES {
+        let mut order = [0usize; super::net::MAX_COMPONENTS];
+        let k = intention.components;
+        for (i, o) in order.iter_mut().enumerate().take(k) {
+            *o = i;
+        }
+        order[..k].sort_by(|&a, &b| intention.pi[b].total_cmp(&intention.pi[a]));
+        let mut encoded_primary = out.n == 1;
+        for &c in &order[..k] {
+            if out.n == MAX_MODES {
+                break;
+            }
+            let (pi, mu) = (intention.pi[c], intention.mu_m[c]);
+            if pi < MIN_COMPONENT_WEIGHT || (mu - mean).abs() < MIN_COMPONENT_SPREAD_M {
+                continue;
+            }
+            if !encoded_primary {
+                model.edn.encode(x.edn, s);
+                encoded_primary = true;
+            }
+            let p = p_primary * pi;
+            out.modes[0].probability -= p;
+            out.modes[out.n] = decode_mode(model, x.map, primary, mu, p, s);
+            out.n += 1;
+        }
+    }
+    let sum: f32 = out.modes().iter().map(|m| m.probability).sum();
+    if sum > 0.0 {
+        out.modes[..out.n]
+            .iter_mut()
+            .for_each(|m| m.probability /= sum);
+    }
+}
