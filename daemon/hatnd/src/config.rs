@@ -27,7 +27,8 @@ pub struct Settings {
     /// [default: the map's own; lat/lon (0, 0) for maps drawn around it, as INTERACTION's]
     #[arg(long, value_name = "LAT,LON")]
     pub origin: Option<String>,
-    /// Directory of a trained model; without it hatnd serves constant speed along inferred
+    /// Directory of a trained model (`hatn train --out`, needs --map): SGN and EDN for every
+    /// vehicle with T_H steps of history; without it hatnd serves constant speed along inferred
     /// paths (constant velocity without --map)
     #[arg(long)]
     pub model: Option<PathBuf>,

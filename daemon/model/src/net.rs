@@ -48,6 +48,8 @@ pub struct Sgn {
     f1_out: Linear,
     f2_out: Linear,
     components: usize,
+    /// Encode the T_H past steps (else the current one only).
+    temporal: bool,
 }
 
 /// What the SGN says about a batch of graphs.
@@ -99,10 +101,16 @@ impl Sgn {
             f1_out: lin(c.latent, 1),
             f2_out: lin(c.latent, 3 * c.gmm_components),
             components: c.gmm_components,
+            temporal: c.temporal,
         }
     }
 
-    fn encode(gru: &Gru, x: Tensor<4>) -> Tensor<2> {
+    fn encode(&self, gru: &Gru, x: Tensor<4>) -> Tensor<2> {
+        let x = if self.temporal {
+            x
+        } else {
+            x.slice(s![.., .., T_H - 1..T_H, ..])
+        };
         let [b, n, t, f] = x.dims();
         let h = gru.forward(x.reshape([b * n, t, f]), None);
         let [_, _, hidden] = h.dims();
@@ -111,8 +119,8 @@ impl Sgn {
 
     pub fn forward(&self, x: &SgnBatch) -> SgnOutput {
         let [b, n, _, _] = x.abs.dims();
-        let h = Self::encode(&self.f1_rec, x.abs.clone());
-        let h_rel = Self::encode(&self.f2_rec, x.rel.clone());
+        let h = self.encode(&self.f1_rec, x.abs.clone());
+        let h_rel = self.encode(&self.f2_rec, x.rel.clone());
         let e = tanh(self.f1_enc.forward(h));
         let e_rel = tanh(self.f2_enc.forward(h_rel));
         let [_, embed] = e.dims();
@@ -256,6 +264,9 @@ pub struct Edn {
     dense1: Linear,
     dense2: Linear,
     output: Linear,
+    /// Intention inputs of the decoder (off: fed as zeros).
+    goal_input: bool,
+    time_input: bool,
 }
 
 impl Edn {
@@ -266,6 +277,8 @@ impl Edn {
             dense1: LinearConfig::new(c.rnn_hidden, c.dense).init(device),
             dense2: LinearConfig::new(c.dense, c.dense).init(device),
             output: LinearConfig::new(c.dense, 2).init(device),
+            goal_input: c.intention.goal(),
+            time_input: c.intention.time(),
         }
     }
 
@@ -277,12 +290,22 @@ impl Edn {
         let enc = self.encoder.forward(history.clone(), None);
         let [_, _, hidden] = enc.dims();
         let mut state: Tensor<2> = enc.slice(s![.., t - 1, ..]).reshape([b, hidden]);
-        let goal: Tensor<2> = goal.div_scalar(GOAL_SCALE).unsqueeze_dim(1);
+        let goal_scale = if self.goal_input {
+            GOAL_SCALE.recip()
+        } else {
+            0.0
+        };
+        let goal: Tensor<2> = goal.mul_scalar(goal_scale).unsqueeze_dim(1);
         // The current increment (last past step, channels ds, dd) starts the decoding.
         let mut prev: Tensor<2> = history.slice(s![.., t - 1, 0..2]).reshape([b, 2]);
         let mut outs = Vec::with_capacity(T_F);
         for k in 0..T_F {
-            let step = Tensor::<2>::full([b, 1], (k + 1) as f32 / T_F as f32, &device);
+            let step_input = if self.time_input {
+                (k + 1) as f32 / T_F as f32
+            } else {
+                0.0
+            };
+            let step = Tensor::<2>::full([b, 1], step_input, &device);
             let input =
                 Tensor::cat(vec![prev.clone(), goal.clone(), step], 1).unsqueeze_dim::<3>(1);
             state = self

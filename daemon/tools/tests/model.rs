@@ -7,6 +7,7 @@ use hatn_core::map::Map;
 use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
 use hatn_model::burn::module::Module as _;
 use hatn_model::burn::optim::AdamConfig;
+use hatn_model::config::IntentionSignal;
 use hatn_model::dataset::Sample;
 use hatn_model::features::{edn_input, sgn_input};
 use hatn_model::train::{Quiet, edn_step, sgn_step, train};
@@ -275,7 +276,17 @@ fn the_served_forward_pass_matches_burn() {
     assert_served_matches_burn(&tiny_trained(&d, 3), &d, &idx);
     let device = CpuBackend::Flex.device();
     device.seed(5);
-    assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device), &d, &idx);
+    assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device.clone()), &d, &idx);
+    // The ablations of `hatn train` are served as trained.
+    for (temporal, intention) in [
+        (false, IntentionSignal::Goal),
+        (true, IntentionSignal::None),
+    ] {
+        let mut cfg = HatnConfig::tiny();
+        cfg.sgn.temporal = temporal;
+        cfg.edn.intention = intention;
+        assert_served_matches_burn(&Hatn::new(cfg, device.clone()), &d, &idx);
+    }
 }
 
 #[test]

@@ -8,10 +8,10 @@
 //! [`features::model_inputs`] and its modes with [`learned_modes`] (route candidates from the
 //! same route inference). So a replayed recording is served what offline evaluation scores.
 //!
-//! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (plus `SHORT_HISTORY`
-//! never: the model needs T_H contiguous steps). Every other agent is [`PathCv`]'s, with its bits
-//! and without `MODEL`: a vehicle seen fewer than T_H contiguous steps, off the map, or with no
-//! scene.
+//! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
+//! steps, so never `SHORT_HISTORY`). Every other agent is [`PathCv`]'s, with its bits and
+//! without `MODEL`: a vehicle seen fewer than T_H contiguous steps, off the map, or with no
+//! scene; pedestrians and cyclists.
 //!
 //! The per-tick recording and scenes allocate; the per-vehicle forward passes reuse one scratch.
 

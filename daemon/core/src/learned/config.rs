@@ -25,6 +25,37 @@ pub struct SgnConfig {
     pub gmm_components: usize,
     /// Weight β of the insertion cross-entropy in `L = L_goal + β L_insertion`.
     pub beta: f64,
+    /// Whether the node encoders read the T_H past steps (the paper's temporal encoding) or
+    /// only the current one (its "without temporal encoding" ablation).
+    #[serde(default = "yes")]
+    pub temporal: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// What the EDN decoder is told of the intention (the paper's Table 4 ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum IntentionSignal {
+    /// Neither the goal nor the decoding step.
+    None,
+    /// The SGN's goal only.
+    Goal,
+    /// The goal and the decoding step (the full model).
+    #[default]
+    GoalTime,
+}
+
+impl IntentionSignal {
+    pub fn goal(self) -> bool {
+        self != Self::None
+    }
+
+    pub fn time(self) -> bool {
+        self == Self::GoalTime
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,6 +65,9 @@ pub struct EdnConfig {
     pub rnn_hidden: usize,
     /// Width of the decoder's dense layers.
     pub dense: usize,
+    /// Intention inputs of the decoder (inputs switched off are fed as zeros).
+    #[serde(default)]
+    pub intention: IntentionSignal,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,10 +113,12 @@ impl Default for HatnConfig {
                 latent: 32,
                 gmm_components: 3,
                 beta: 1.0,
+                temporal: true,
             },
             edn: EdnConfig {
                 rnn_hidden: 64,
                 dense: 64,
+                intention: IntentionSignal::GoalTime,
             },
             train: TrainConfig {
                 seed: 1,

@@ -42,9 +42,11 @@ impl LearnedModel {
             heads: c.heads,
             latent: c.latent,
             components: c.gmm_components,
+            temporal: c.temporal,
         };
         let sgn = Sgn::load(&mut weights, sizes)?;
-        let edn = Edn::load(&mut weights, config.edn.rnn_hidden, config.edn.dense)?;
+        let e = &config.edn;
+        let edn = Edn::load(&mut weights, e.rnn_hidden, e.dense, e.intention)?;
         if let Some(extra) = weights
             .order
             .iter()

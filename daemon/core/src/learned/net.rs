@@ -272,6 +272,8 @@ pub struct SgnSizes {
     pub heads: usize,
     pub latent: usize,
     pub components: usize,
+    /// Encode the T_H past steps (else the current one only).
+    pub temporal: bool,
 }
 
 /// The Semantic Graph Network (see `hatn-model`'s `net` module for the architecture).
@@ -358,15 +360,23 @@ impl Sgn {
         let n = x.node.iter().take_while(|&&v| v > 0.0).count().max(1);
         let z = self.sizes;
         let (h, e) = (z.rnn_hidden, z.embed);
-        let rows = n * T_H * SGN_IN;
         s.h.clear();
         s.h.resize(n * h, 0.0);
         s.h_rel.clear();
         s.h_rel.resize(n * h, 0.0);
-        self.f1_rec
-            .run(&x.abs[..rows], n, T_H, &mut s.h, &mut s.gru);
-        self.f2_rec
-            .run(&x.rel[..rows], n, T_H, &mut s.h_rel, &mut s.gru);
+        if z.temporal {
+            let rows = n * T_H * SGN_IN;
+            self.f1_rec
+                .run(&x.abs[..rows], n, T_H, &mut s.h, &mut s.gru);
+            self.f2_rec
+                .run(&x.rel[..rows], n, T_H, &mut s.h_rel, &mut s.gru);
+        } else {
+            // Only the current step of every node.
+            last_steps(&x.abs, n, &mut s.last);
+            self.f1_rec.run(&s.last, n, 1, &mut s.h, &mut s.gru);
+            last_steps(&x.rel, n, &mut s.last);
+            self.f2_rec.run(&s.last, n, 1, &mut s.h_rel, &mut s.gru);
+        }
         // [e | e_rel] side by side, then tanh.
         s.e.resize(n * e, 0.0);
         s.e_rel.resize(n * e, 0.0);
@@ -430,10 +440,22 @@ impl Sgn {
     }
 }
 
+/// The current step `[n, SGN_IN]` of node features `[n, T_H, SGN_IN]`.
+fn last_steps(x: &[f32], n: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for i in 0..n {
+        let at = (i * T_H + T_H - 1) * SGN_IN;
+        out.extend_from_slice(&x[at..at + SGN_IN]);
+    }
+}
+
 /// The Encoder-Decoder Network (see `hatn-model`'s `net` module).
 #[derive(Debug, Clone)]
 pub struct Edn {
     pub hidden: usize,
+    /// Intention inputs of the decoder (off: fed as zeros).
+    goal_input: bool,
+    time_input: bool,
     encoder: Gru,
     decoder: Gru,
     dense1: Linear,
@@ -446,9 +468,16 @@ pub struct Edn {
 pub type Increments = [f32; 2 * T_F];
 
 impl Edn {
-    pub fn load(w: &mut WeightFile, hidden: usize, dense: usize) -> anyhow::Result<Self> {
+    pub fn load(
+        w: &mut WeightFile,
+        hidden: usize,
+        dense: usize,
+        intention: super::config::IntentionSignal,
+    ) -> anyhow::Result<Self> {
         Ok(Self {
             hidden,
+            goal_input: intention.goal(),
+            time_input: intention.time(),
             encoder: Gru::load(w, "edn.encoder", EDN_IN, hidden)?,
             decoder: Gru::load(w, "edn.decoder", DECODER_IN, hidden)?,
             dense1: Linear::load(w, "edn.dense1", hidden, dense)?,
@@ -472,11 +501,20 @@ impl Edn {
         s.state.extend_from_slice(&s.context);
         let last = (T_H - 1) * EDN_IN;
         let mut prev = [history[last], history[last + 1]];
-        let goal = goal_m / GOAL_SCALE;
+        let goal = if self.goal_input {
+            goal_m / GOAL_SCALE
+        } else {
+            0.0
+        };
         s.y1.resize(self.dense1.d_out, 0.0);
         s.y2.resize(self.dense2.d_out, 0.0);
         for k in 0..T_F {
-            let input = [prev[0], prev[1], goal, (k + 1) as f32 / T_F as f32];
+            let step = if self.time_input {
+                (k + 1) as f32 / T_F as f32
+            } else {
+                0.0
+            };
+            let input = [prev[0], prev[1], goal, step];
             self.decoder.run(&input, 1, 1, &mut s.state, &mut s.gru);
             self.dense1.forward(&s.state, 1, &mut s.y1);
             s.y1.iter_mut().for_each(|v| *v = v.tanh());
@@ -509,6 +547,7 @@ pub struct Scratch {
     h_tilde: Vec<f32>,
     z: Vec<f32>,
     logit: Vec<f32>,
+    last: Vec<f32>,
     gmm: Vec<f32>,
     context: Vec<f32>,
     state: Vec<f32>,

@@ -12,6 +12,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use hatn_core::data::{ReadOptions, Recording, read_recordings, windows};
 use hatn_core::map::Map;
 use hatn_core::scene::SceneConfig;
+use hatn_model::config::IntentionSignal;
 use hatn_model::train::{EpochLog, Progress, train};
 use hatn_model::{CpuBackend, Dataset, HatnConfig};
 
@@ -46,6 +47,12 @@ pub struct TrainArgs {
     /// The small sizes of the tests (fast, for simulated scenes).
     #[arg(long, conflicts_with = "config")]
     pub tiny: bool,
+    /// Ablation (the paper's Table 4): what the EDN decoder is told of the intention.
+    #[arg(long, value_enum)]
+    pub intention: Option<IntentionSignal>,
+    /// Ablation: the SGN encodes only the current step of each node, not the T_H past steps.
+    #[arg(long)]
+    pub no_temporal: bool,
     /// CPU backend.
     #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
     pub backend: CpuBackend,
@@ -137,6 +144,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(s) = args.stride {
         anyhow::ensure!(s > 0, "--stride must be at least 1");
         config.train.stride = s;
+    }
+    if let Some(i) = args.intention {
+        config.edn.intention = i;
+    }
+    if args.no_temporal {
+        config.sgn.temporal = false;
     }
     config.validate()?;
 
