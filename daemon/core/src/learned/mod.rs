@@ -6,6 +6,7 @@
 pub mod config;
 pub mod eval;
 pub mod features;
+mod kernels;
 pub mod model;
 pub mod modes;
 pub mod net;

@@ -22,27 +22,7 @@ pub const DECODER_IN: usize = 4;
 /// Most GMM components a served model may have (fixed-size outputs).
 pub const MAX_COMPONENTS: usize = 8;
 
-/// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
-fn matmul_add(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
-    for r in 0..rows {
-        let xr = &x[r * d_in..(r + 1) * d_in];
-        let yr = &mut y[r * d_out..(r + 1) * d_out];
-        for (i, &a) in xr.iter().enumerate() {
-            // Inputs are often exactly zero (unobserved steps, padding): skipping is exact.
-            if a == 0.0 {
-                continue;
-            }
-            let wr = &w[i * d_out..(i + 1) * d_out];
-            for (yo, &wo) in yr.iter_mut().zip(wr) {
-                *yo += a * wo;
-            }
-        }
-    }
-}
-
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
+use super::kernels::{gru_update, matmul_add, tanh_in_place};
 
 /// A dense layer, `y = x W + b`.
 #[derive(Debug, Clone)]
@@ -154,19 +134,8 @@ impl Gru {
             for q in 0..seqs {
                 let gx = &s.gx[(q * steps + t) * g3..(q * steps + t + 1) * g3];
                 let gh = &s.gh[q * g3..(q + 1) * g3];
-                self.update(gx, gh, &mut h[q * self.hidden..(q + 1) * self.hidden]);
+                gru_update(gx, gh, &mut h[q * self.hidden..(q + 1) * self.hidden]);
             }
-        }
-    }
-
-    /// One step of one sequence from its gate pre-activations.
-    fn update(&self, gx: &[f32], gh: &[f32], h: &mut [f32]) {
-        let n = self.hidden;
-        for j in 0..n {
-            let z = sigmoid(gx[j] + gh[j]);
-            let r = sigmoid(gx[n + j] + gh[n + j]);
-            let c = (gx[2 * n + j] + r * gh[2 * n + j]).tanh();
-            h[j] = (1.0 - z) * c + z * h[j];
         }
     }
 }
@@ -382,9 +351,8 @@ impl Sgn {
         s.e_rel.resize(n * e, 0.0);
         self.f1_enc.forward(&s.h, n, &mut s.e);
         self.f2_enc.forward(&s.h_rel, n, &mut s.e_rel);
-        s.e.iter_mut()
-            .chain(s.e_rel.iter_mut())
-            .for_each(|v| *v = v.tanh());
+        tanh_in_place(&mut s.e);
+        tanh_in_place(&mut s.e_rel);
         for (j, r) in s.real.iter_mut().enumerate() {
             *r = j < n && x.node[j] > 0.0;
         }
@@ -398,7 +366,7 @@ impl Sgn {
         }
         s.h_tilde.resize(n * e, 0.0);
         self.f4_enc.forward(&s.cat, n, &mut s.h_tilde);
-        s.h_tilde.iter_mut().for_each(|v| *v = v.tanh());
+        tanh_in_place(&mut s.h_tilde);
         for i in 0..n {
             s.cat[i * 2 * e..i * 2 * e + e].copy_from_slice(&s.h_bar[i * e..(i + 1) * e]);
             s.cat[i * 2 * e + e..(i + 1) * 2 * e].copy_from_slice(&s.h_tilde[i * e..(i + 1) * e]);
@@ -517,9 +485,9 @@ impl Edn {
             let input = [prev[0], prev[1], goal, step];
             self.decoder.run(&input, 1, 1, &mut s.state, &mut s.gru);
             self.dense1.forward(&s.state, 1, &mut s.y1);
-            s.y1.iter_mut().for_each(|v| *v = v.tanh());
+            tanh_in_place(&mut s.y1);
             self.dense2.forward(&s.y1, 1, &mut s.y2);
-            s.y2.iter_mut().for_each(|v| *v = v.tanh());
+            tanh_in_place(&mut s.y2);
             let mut y = [0.0f32; 2];
             self.output.forward(&s.y2, 1, &mut y);
             prev = [

@@ -1,0 +1,185 @@
+//! The few numeric kernels the served networks spend their time in: a dense product and the
+//! gate activations. Activations use a branch-free exponential (Cephes' `expf` polynomial,
+//! about 1e-7 relative error), so loops over them vectorise; libm's `tanhf` and `expf` took 40 %
+//! of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same loops are compiled
+//! for those instructions.
+
+/// `e^x`, branch-free; inputs are clamped to the range where `f32` neither overflows nor goes
+/// subnormal.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer without a branch.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) << 23) as u32)
+}
+
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// `tanh x = 1 - 2 / (e^{2x} + 1)`: absolute error about 1e-7 (what the networks need).
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    let x = x.clamp(-9.0, 9.0);
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// Whether this CPU runs the AVX2 builds (std caches the detection).
+#[cfg(target_arch = "x86_64")]
+fn wide() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// Defines `$name` calling `$body`, compiled for AVX2 + FMA where the CPU has them.
+macro_rules! multiversion {
+    ($(#[$doc:meta])* $name:ident, $wide:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
+        $(#[$doc])*
+        pub fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if wide() {
+                // SAFETY: the CPU has AVX2 and FMA, checked just above.
+                unsafe { $wide($($arg),*) };
+                return;
+            }
+            $body($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        fn $wide($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+    };
+}
+
+multiversion!(
+    /// `tanh` of every element.
+    tanh_in_place, tanh_wide, tanh_body, (v: &mut [f32])
+);
+
+#[inline(always)]
+fn tanh_body(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = tanh(*x));
+}
+
+multiversion!(
+    /// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
+    matmul_add, matmul_wide, matmul_body,
+    (x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32])
+);
+
+#[inline(always)]
+fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+    for r in 0..rows {
+        let xr = &x[r * d_in..(r + 1) * d_in];
+        let yr = &mut y[r * d_out..(r + 1) * d_out];
+        // Output columns in register-sized blocks accumulated over the whole input, so each
+        // output is loaded and stored once rather than once per input.
+        let mut o = 0;
+        while o + 32 <= d_out {
+            block::<32>(xr, w, d_out, o, yr);
+            o += 32;
+        }
+        while o + 8 <= d_out {
+            block::<8>(xr, w, d_out, o, yr);
+            o += 8;
+        }
+        while o < d_out {
+            block::<1>(xr, w, d_out, o, yr);
+            o += 1;
+        }
+    }
+}
+
+/// Columns `o .. o + B` of one row's product.
+#[inline(always)]
+fn block<const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usize, yr: &mut [f32]) {
+    let mut acc = [0.0f32; B];
+    acc.copy_from_slice(&yr[o..o + B]);
+    for (i, &a) in xr.iter().enumerate() {
+        // Inputs are often exactly zero (unobserved steps, padding): skipping is exact.
+        if a == 0.0 {
+            continue;
+        }
+        let wr = &w[i * d_out + o..i * d_out + o + B];
+        for k in 0..B {
+            acc[k] += a * wr[k];
+        }
+    }
+    yr[o..o + B].copy_from_slice(&acc);
+}
+
+multiversion!(
+    /// One GRU step from the gate pre-activations `gx`, `gh` (`[3h]` each, `z | r | n`):
+    /// `h = (1 - z) n + z h` with `n = tanh(gx_n + r gh_n)` (burn's `reset_after`).
+    gru_update, gru_wide, gru_body, (gx: &[f32], gh: &[f32], h: &mut [f32])
+);
+
+#[inline(always)]
+fn gru_body(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+    let n = h.len();
+    let (gxz, rest) = gx[..3 * n].split_at(n);
+    let (gxr, gxn) = rest.split_at(n);
+    let (ghz, rest) = gh[..3 * n].split_at(n);
+    let (ghr, ghn) = rest.split_at(n);
+    for j in 0..n {
+        let z = sigmoid(gxz[j] + ghz[j]);
+        let r = sigmoid(gxr[j] + ghr[j]);
+        let c = tanh(gxn[j] + r * ghn[j]);
+        h[j] = (1.0 - z) * c + z * h[j];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn activations_match_libm() {
+        let mut worst = [0.0f32; 3];
+        for i in -20_000..=20_000 {
+            let x = i as f32 * 1e-3;
+            worst[0] = worst[0].max(((exp(x) - x.exp()) / x.exp()).abs());
+            worst[1] = worst[1].max((tanh(x) - x.tanh()).abs());
+            worst[2] = worst[2].max((sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs());
+        }
+        assert!(worst[0] < 3e-7, "exp relative error {}", worst[0]);
+        assert!(
+            worst[1] < 3e-7 && worst[2] < 3e-7,
+            "tanh, sigmoid {worst:?}"
+        );
+        assert_eq!(exp(-200.0), exp(-87.0));
+        assert!(exp(200.0).is_finite() && sigmoid(-1e9) >= 0.0);
+        assert!((tanh(f32::MAX) - 1.0).abs() < 1e-7 && (tanh(-1e30) + 1.0).abs() < 1e-7);
+    }
+
+    #[test]
+    fn the_wide_builds_compute_what_the_portable_ones_do() {
+        let x: Vec<f32> = (0..3 * 7).map(|i| (i as f32 * 0.37).sin()).collect();
+        let w: Vec<f32> = (0..7 * 13).map(|i| (i as f32 * 0.11).cos()).collect();
+        let (mut a, mut b) = (vec![0.5f32; 3 * 13], vec![0.5f32; 3 * 13]);
+        matmul_add(&x, 3, 7, &w, 13, &mut a);
+        matmul_body(&x, 3, 7, &w, 13, &mut b);
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-5);
+        }
+        let (mut h1, mut h2) = (vec![0.1f32; 7], vec![0.1f32; 7]);
+        gru_update(&x, &x[..21], &mut h1);
+        gru_body(&x, &x[..21], &mut h2);
+        assert_eq!(h1, h2);
+    }
+}
