@@ -3,6 +3,7 @@
 //! EDN forward passes in plain f32 ([`net`], [`model`]), without burn. Training, and the burn
 //! networks these are held to, live in `hatn-model`.
 
+pub mod adapt;
 pub mod config;
 pub mod eval;
 pub mod features;

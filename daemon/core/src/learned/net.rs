@@ -435,6 +435,9 @@ pub struct Edn {
 /// Future increments of s and d (m), `[T_F, 2]` flattened.
 pub type Increments = [f32; 2 * T_F];
 
+/// How much the first output step moves per unit of an output-layer parameter.
+pub const OUTPUT_SCALE: f32 = RESIDUAL_SCALE;
+
 impl Edn {
     pub fn load(
         w: &mut WeightFile,
@@ -465,6 +468,21 @@ impl Edn {
     /// Decodes from the context in `s.context` toward `goal_m`; the current increment is the
     /// history's last `(ds, dd)`.
     pub fn decode(&self, history: &[f32], goal_m: f32, s: &mut Scratch, out: &mut Increments) {
+        self.decode_adapted(history, goal_m, None, s, out);
+    }
+
+    /// [`Edn::decode`] with the output layer's parameters replaced by `output` (laid out as
+    /// [`OutputLayer`]: the `[dense, 2]` weight row-major, then the bias), as online adaptation
+    /// tunes them. Leaves the first step's last hidden layer in `s.first_features` (what the
+    /// first output depends on linearly).
+    pub fn decode_adapted(
+        &self,
+        history: &[f32],
+        goal_m: f32,
+        output: Option<&[f32]>,
+        s: &mut Scratch,
+        out: &mut Increments,
+    ) {
         s.state.clear();
         s.state.extend_from_slice(&s.context);
         let last = (T_H - 1) * EDN_IN;
@@ -474,8 +492,9 @@ impl Edn {
         } else {
             0.0
         };
+        let dense = self.dense2.d_out;
         s.y1.resize(self.dense1.d_out, 0.0);
-        s.y2.resize(self.dense2.d_out, 0.0);
+        s.y2.resize(dense, 0.0);
         for k in 0..T_F {
             let step = if self.time_input {
                 (k + 1) as f32 / T_F as f32
@@ -488,8 +507,21 @@ impl Edn {
             tanh_in_place(&mut s.y1);
             self.dense2.forward(&s.y1, 1, &mut s.y2);
             tanh_in_place(&mut s.y2);
+            if k == 0 {
+                s.first_features.clear();
+                s.first_features.extend_from_slice(&s.y2);
+            }
             let mut y = [0.0f32; 2];
-            self.output.forward(&s.y2, 1, &mut y);
+            match output {
+                Some(theta) => {
+                    y = [theta[2 * dense], theta[2 * dense + 1]];
+                    for (i, &a) in s.y2.iter().enumerate() {
+                        y[0] += a * theta[2 * i];
+                        y[1] += a * theta[2 * i + 1];
+                    }
+                }
+                None => self.output.forward(&s.y2, 1, &mut y),
+            }
             prev = [
                 prev[0] + y[0] * RESIDUAL_SCALE,
                 prev[1] + y[1] * RESIDUAL_SCALE,
@@ -497,6 +529,14 @@ impl Edn {
             out[2 * k] = prev[0];
             out[2 * k + 1] = prev[1];
         }
+    }
+
+    /// The output layer's parameters as one vector ([`OutputLayer`] layout).
+    pub fn output_parameters(&self) -> Vec<f32> {
+        let (w, b) = self.output.parameters();
+        let mut theta = w.to_vec();
+        theta.extend_from_slice(b);
+        theta
     }
 }
 
@@ -521,4 +561,10 @@ pub struct Scratch {
     state: Vec<f32>,
     y1: Vec<f32>,
     y2: Vec<f32>,
+    /// The EDN's last hidden layer at the first decoding step (see [`Edn::decode_adapted`]).
+    pub first_features: Vec<f32>,
 }
+
+/// The adapted parameters of the EDN's output layer: `W [dense, 2]` row-major, then `b [2]`;
+/// `2 dense + 2` values.
+pub type OutputLayer = [f32];

@@ -10,7 +10,8 @@ use hatn_core::eval::{
     EvalAccumulator, EvalConfig, EvalReport, assign_recording, evaluate_recording_with, fit_ridge,
 };
 use hatn_core::learned::LearnedModel;
-use hatn_core::learned::eval::ModelColumn;
+use hatn_core::learned::adapt::MekfConfig;
+use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{RouteMode, Routing};
 
@@ -29,6 +30,22 @@ pub struct EvalArgs {
     /// Directory of a trained HATN model (`hatn train --out`) to score beside the baselines.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// With --model: also replay every vehicle in time order with online adaptation of its EDN
+    /// output layer (MEKF, τ = 1) and score the adapted model beside the trained one.
+    #[arg(long, requires = "model")]
+    pub adapt: bool,
+    /// MEKF initial covariance P0 = p0 · I.
+    #[arg(long, default_value_t = MekfConfig::default().p0)]
+    pub mekf_p0: f32,
+    /// MEKF forgetting factor λ.
+    #[arg(long, default_value_t = MekfConfig::default().lambda)]
+    pub mekf_lambda: f32,
+    /// MEKF measurement noise R = σ_r · I.
+    #[arg(long, default_value_t = MekfConfig::default().sigma_r)]
+    pub mekf_sigma_r: f32,
+    /// MEKF process noise Q = σ_q · I.
+    #[arg(long, default_value_t = MekfConfig::default().sigma_q)]
+    pub mekf_sigma_q: f32,
     /// One sample every this many frames.
     #[arg(long, default_value_t = 10)]
     pub stride: usize,
@@ -90,6 +107,13 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         ..EvalConfig::default()
     };
     let mut acc = EvalAccumulator::with_methods(ridge.is_some(), model.is_some());
+    let mut adaptation = AdaptationScores::default();
+    let mekf = MekfConfig {
+        p0: args.mekf_p0,
+        lambda: args.mekf_lambda,
+        sigma_r: args.mekf_sigma_r,
+        sigma_q: args.mekf_sigma_q,
+    };
     for rec in &recordings {
         let assigned = assign_recording(&map, rec);
         let mut routing = match args.route {
@@ -108,6 +132,17 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             &mut acc,
         )
         .with_context(|| format!("scoring the model on {}", rec.name))?;
+        if let (true, Some(m)) = (args.adapt, &model) {
+            score_adaptation(
+                &mut routing,
+                &assigned,
+                m,
+                &cfg.scene,
+                mekf,
+                args.stride,
+                &mut adaptation,
+            );
+        }
     }
     let report = EvalReport::new(
         map.name.clone(),
@@ -129,10 +164,43 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         )
         .with_context(|| format!("writing {}", png.display()))?;
     }
+    let adapt_json = args.adapt.then(|| {
+        serde_json::json!({
+            "samples": adaptation.base.samples(),
+            "hatn": adaptation.base.summary(),
+            "hatn_adapted": adaptation.adapted.summary(),
+            "updates": adaptation.updates,
+            "resets": adaptation.resets,
+            "mekf": {"p0": mekf.p0, "lambda": mekf.lambda, "sigma_r": mekf.sigma_r, "sigma_q": mekf.sigma_q},
+        })
+    });
     if args.json {
-        println!("{}", report.json());
+        let mut v = report.json();
+        if let (Some(a), Some(obj)) = (adapt_json, v.as_object_mut()) {
+            obj.insert("adaptation".into(), a);
+        }
+        println!("{v}");
     } else {
         print!("{}", report.table());
+        if args.adapt {
+            let (b, a) = (adaptation.base.summary(), adaptation.adapted.summary());
+            println!(
+                "adaptation (MEKF, tau 1; p0 {}, lambda {}, sigma_r {}, sigma_q {}) on {} samples: ADE 0.3 s {:.4} -> {:.4}, ADE 3 s {:.4} -> {:.4}, FDE 3 s {:.4} -> {:.4}; {} updates, {} resets",
+                mekf.p0,
+                mekf.lambda,
+                mekf.sigma_r,
+                mekf.sigma_q,
+                adaptation.base.samples(),
+                b.ade_0_3s,
+                a.ade_0_3s,
+                b.ade_3s,
+                a.ade_3s,
+                b.fde_3s,
+                a.fde_3s,
+                adaptation.updates,
+                adaptation.resets
+            );
+        }
     }
     Ok(())
 }
