@@ -226,6 +226,62 @@ fn edn_validate(edn: &Edn, d: &Dataset, goal: &[f32], device: &Device) -> f64 {
     sum / d.n.max(1) as f64
 }
 
+/// What every EDN epoch trains and validates on.
+struct EdnEpochs<'a> {
+    train: &'a Dataset,
+    val: &'a Dataset,
+    /// Validation goals: the SGN's (what the EDN is chosen on) and the true ones (reported).
+    val_goals: &'a [f32],
+    val_true: &'a [f32],
+    batch: usize,
+    inner: &'a Device,
+    device: &'a Device,
+}
+
+impl EdnEpochs<'_> {
+    /// One epoch on the training rows toward `goals` (one per row) at `lr`, then validation;
+    /// `best` says whether it beat `best_so_far`.
+    #[allow(clippy::too_many_arguments)]
+    fn epoch(
+        &self,
+        stage: &'static str,
+        epoch: usize,
+        mut edn: Edn,
+        optim: &mut burn::optim::ModuleOptimizer,
+        goals: &[f32],
+        lr: f64,
+        best_so_far: f64,
+        shuffle: &mut Shuffle,
+        progress: &mut dyn Progress,
+    ) -> (Edn, Edn, EpochLog) {
+        let t0 = Instant::now();
+        let order = shuffle.permutation(self.train.n);
+        let mut total = 0.0;
+        for chunk in order.chunks(self.batch) {
+            let goal = chunk.iter().map(|&i| goals[i]).collect();
+            let (next, loss) = edn_step(edn, optim, self.train, chunk, goal, lr, self.device);
+            edn = next;
+            total += loss * chunk.len() as f64;
+            progress.batch(loss);
+        }
+        let e = edn.valid();
+        let ade = edn_validate(&e, self.val, self.val_goals, self.inner);
+        let ade_true = edn_validate(&e, self.val, self.val_true, self.inner);
+        let line = EpochLog {
+            stage,
+            epoch,
+            train_loss: total / self.train.n as f64,
+            val_loss: ade,
+            val_metric: ade,
+            val_extra: ade_true,
+            best: ade < best_so_far,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        progress.epoch(&line);
+        (edn, e, line)
+    }
+}
+
 /// Trains a model on `train`, choosing epochs and weights on `val`; `log` gets every epoch.
 pub fn train(
     config: &HatnConfig,
@@ -295,40 +351,36 @@ pub fn train(
     let val_true: Vec<f32> = val.ego_goal.clone();
 
     // Stage 2: EDN on the true goals, chosen on the validation ADE with the SGN's goals.
-    let mut edn = model.edn;
+    let mut edn_net = model.edn;
     let mut optim = adam();
-    let mut best_edn = (f64::INFINITY, edn.valid());
+    let mut best_edn = (f64::INFINITY, edn_net.valid());
+    let edn = EdnEpochs {
+        train,
+        val,
+        val_goals: &val_goals,
+        val_true: &val_true,
+        batch: tc.batch,
+        inner: &inner,
+        device: &device,
+    };
     progress.stage("edn", tc.edn_epochs, batches);
     since_best = 0;
     for epoch in 0..tc.edn_epochs {
-        let t0 = Instant::now();
-        let order = shuffle.permutation(train.n);
-        let mut total = 0.0;
-        for chunk in order.chunks(tc.batch) {
-            let goal = chunk.iter().map(|&i| train.ego_goal[i]).collect();
-            let (next, loss) = edn_step(edn, &mut optim, train, chunk, goal, tc.edn_lr, &device);
-            edn = next;
-            total += loss * chunk.len() as f64;
-            progress.batch(loss);
-        }
-        let e = edn.valid();
-        let ade = edn_validate(&e, val, &val_goals, &inner);
-        let ade_true = edn_validate(&e, val, &val_true, &inner);
-        let best = ade < best_edn.0;
-        let line = EpochLog {
-            stage: "edn",
+        let (next, e, line) = edn.epoch(
+            "edn",
             epoch,
-            train_loss: total / train.n as f64,
-            val_loss: ade,
-            val_metric: ade,
-            val_extra: ade_true,
-            best,
-            seconds: t0.elapsed().as_secs_f64(),
-        };
-        progress.epoch(&line);
+            edn_net,
+            &mut optim,
+            &train.ego_goal,
+            tc.edn_lr,
+            best_edn.0,
+            &mut shuffle,
+            progress,
+        );
+        edn_net = next;
         log(&line)?;
-        if best {
-            best_edn = (ade, e);
+        if line.best {
+            best_edn = (line.val_metric, e);
             since_best = 0;
         } else {
             since_best += 1;
@@ -342,38 +394,25 @@ pub fn train(
     if tc.edn_epochs_predicted_goal > 0 {
         let train_goals = sgn_validate(&sgn_valid, train, config, &inner)?.goals;
         progress.stage("edn_sgn_goal", tc.edn_epochs_predicted_goal, batches);
-        let mut edn = best_edn.1.clone().to_device(&device).train();
+        let mut edn_net = best_edn.1.clone().to_device(&device).train();
         let mut optim = adam();
         let lr = tc.edn_lr * 0.3;
         for epoch in 0..tc.edn_epochs_predicted_goal {
-            let t0 = Instant::now();
-            let order = shuffle.permutation(train.n);
-            let mut total = 0.0;
-            for chunk in order.chunks(tc.batch) {
-                let goal = chunk.iter().map(|&i| train_goals[i]).collect();
-                let (next, loss) = edn_step(edn, &mut optim, train, chunk, goal, lr, &device);
-                edn = next;
-                total += loss * chunk.len() as f64;
-                progress.batch(loss);
-            }
-            let e = edn.valid();
-            let ade = edn_validate(&e, val, &val_goals, &inner);
-            let ade_true = edn_validate(&e, val, &val_true, &inner);
-            let best = ade < best_edn.0;
-            let line = EpochLog {
-                stage: "edn_sgn_goal",
+            let (next, e, line) = edn.epoch(
+                "edn_sgn_goal",
                 epoch,
-                train_loss: total / train.n as f64,
-                val_loss: ade,
-                val_metric: ade,
-                val_extra: ade_true,
-                best,
-                seconds: t0.elapsed().as_secs_f64(),
-            };
-            progress.epoch(&line);
+                edn_net,
+                &mut optim,
+                &train_goals,
+                lr,
+                best_edn.0,
+                &mut shuffle,
+                progress,
+            );
+            edn_net = next;
             log(&line)?;
-            if best {
-                best_edn = (ade, e);
+            if line.best {
+                best_edn = (line.val_metric, e);
             }
         }
     }
