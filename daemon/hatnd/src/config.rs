@@ -46,7 +46,7 @@ pub struct Settings {
     /// Compute threads for the tick, 1 or 2 [default: 2]
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Below this many agents a tick stays on one thread [default: 32]
+    /// Below this many agents a tick stays on one thread [default: 32; 2 with --model]
     #[arg(long)]
     pub parallel_min_agents: Option<usize>,
     /// Track slots kept (at least 128) [default: 256]
@@ -168,6 +168,7 @@ impl ServiceConfig {
     pub fn resolve(s: Settings) -> anyhow::Result<Self> {
         let d = EngineConfig::default();
         let limits = Limits::default();
+        let has_model = s.model.is_some();
         let cfg = ServiceConfig {
             prefix: s
                 .prefix
@@ -186,7 +187,12 @@ impl ServiceConfig {
                 max_tracks: s.max_tracks.unwrap_or(d.max_tracks),
                 forget_after_s: s.forget_after_s.unwrap_or(d.forget_after_s),
                 threads: s.threads.unwrap_or(d.threads),
-                parallel_min_agents: s.parallel_min_agents.unwrap_or(d.parallel_min_agents),
+                // The learned model costs hundreds of microseconds a vehicle: split from two.
+                parallel_min_agents: s.parallel_min_agents.unwrap_or(if has_model {
+                    2
+                } else {
+                    d.parallel_min_agents
+                }),
                 max_forward_jump_s: s.max_forward_jump_s.unwrap_or(d.max_forward_jump_s),
                 clock_reset_after: s.clock_reset_after.unwrap_or(d.clock_reset_after),
                 limits: Limits {

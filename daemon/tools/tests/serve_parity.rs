@@ -62,9 +62,11 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
     }
     assert!(offline.len() > 20, "only {} offline samples", offline.len());
 
-    // Online: every frame through the engine, one thread.
+    // Online: every frame through the engine, its vehicles split over two threads as hatnd
+    // runs the model.
     let config = EngineConfig {
-        threads: 1,
+        threads: 2,
+        parallel_min_agents: 2,
         ..EngineConfig::default()
     };
     let predictor = HatnPredictor::new(model.clone(), PathCv::default());

@@ -3,17 +3,19 @@
 //!
 //! Each tick, [`Predictor::prepare`] turns the history rings of this snapshot's agents into a
 //! recording that ends now (one contiguous track per agent, frames counted back from the
-//! snapshot's stamp), and from it builds every vehicle's scene and semantic graph with the code
-//! `hatn eval --route inferred` runs on a recording file, then the model's inputs with
-//! [`features::model_inputs`] and its modes with [`learned_modes`] (route candidates from the
-//! same route inference). So a replayed recording is served what offline evaluation scores.
+//! snapshot's stamp). Then [`Predictor::predict`], on both of the tick's threads, builds each
+//! vehicle's scene and semantic graph from it with the code `hatn eval --route inferred` runs on
+//! a recording file, the model's inputs with [`model_inputs`] and its modes with
+//! [`learned_modes`] (route candidates from the same route inference). So a replayed recording
+//! is served what offline evaluation scores. Each call routes the vehicles it needs itself (no
+//! cache shared between threads); the forward passes use the vehicle slot's own scratch.
 //!
 //! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
 //! steps, so never `SHORT_HISTORY`). Every other agent is [`PathCv`]'s, with its bits and
 //! without `MODEL`: a vehicle seen fewer than T_H contiguous steps, off the map, or with no
 //! scene; pedestrians and cyclists.
 //!
-//! The per-tick recording and scenes allocate; the per-vehicle forward passes reuse one scratch.
+//! The per-tick recording and scenes allocate; the forward passes reuse their scratch.
 
 use std::sync::Arc;
 
@@ -41,9 +43,16 @@ pub struct HatnPredictor {
     model: Arc<LearnedModel>,
     scene: SceneConfig,
     fallback: PathCv,
-    /// Per agent of this tick (index into `TickView::agents`): the model's modes, if it served.
-    served: Vec<Option<ModeSet>>,
-    scratch: Scratch,
+    /// This tick's agents as a recording that ends now, sorted by track id...
+    rec: Recording,
+    /// ...and the track of each agent (index into `TickView::agents`).
+    track_of: Vec<usize>,
+}
+
+/// Per track slot: the buffers of its forward passes and route inference.
+#[derive(Default)]
+pub struct SlotScratch {
+    net: Scratch,
     routes: RouteInference,
 }
 
@@ -53,9 +62,12 @@ impl HatnPredictor {
             model,
             scene: SceneConfig::default(),
             fallback,
-            served: vec![None; MAX_AGENTS],
-            scratch: Scratch::default(),
-            routes: RouteInference::default(),
+            rec: Recording {
+                name: String::from("online"),
+                path: std::path::PathBuf::new(),
+                tracks: Vec::with_capacity(MAX_AGENTS),
+            },
+            track_of: vec![0; MAX_AGENTS],
         }
     }
 }
@@ -91,76 +103,66 @@ fn online_track(agent: &TrackedAgent, now_ns: u64) -> Track {
 }
 
 impl HatnPredictor {
-    fn serve_tick(&mut self, map: &Map, view: &TickView<'_>) {
-        let mut rec = Recording {
-            name: String::from("online"),
-            path: std::path::PathBuf::new(),
-            tracks: Vec::with_capacity(view.agents.len()),
+    /// The model's modes for agent `agent`, or `None` where it does not serve (see the module
+    /// docs).
+    fn serve(&self, map: &Map, agent: usize, scratch: &mut SlotScratch) -> Option<ModeSet> {
+        let ti = *self.track_of.get(agent)?;
+        let track = self.rec.tracks.get(ti)?;
+        let n = track.points.len();
+        if !track.kind.is_vehicle() || n < T_H || track.points[n - 1].frame != NOW_FRAME {
+            return None;
+        }
+        let mut routing = Routing::inferred(map, &self.rec);
+        let w = Window {
+            track: ti,
+            current: n - 1,
         };
-        // Recordings are sorted by track id; remember which agent each track is.
-        let mut order: Vec<usize> = (0..view.agents.len()).collect();
-        order.sort_by_key(|&a| view.track(a).id);
-        for &a in &order {
-            rec.tracks.push(online_track(view.track(a), view.stamp_ns));
-        }
-        let mut routing = Routing::inferred(map, &rec);
-        for (ti, &agent) in order.iter().enumerate() {
-            let track = &rec.tracks[ti];
-            let n = track.points.len();
-            if !track.kind.is_vehicle() || n < T_H || track.points[n - 1].frame != NOW_FRAME {
-                continue;
-            }
-            let w = Window {
-                track: ti,
-                current: n - 1,
-            };
-            let Some(scene) = build_scene(&mut routing, w, &self.scene) else {
-                continue;
-            };
-            let graph = SemanticGraph::from_scene(&scene, &routing);
-            let Some((sgn, edn)) = model_inputs(&routing, &scene, &graph) else {
-                continue;
-            };
-            let plan = super::path_follow::plan(
-                map,
-                &observations(track, w.current),
-                velocity(track, w.current).length(),
-                &mut self.routes,
-            );
-            let inputs = ModeInputs {
-                map,
-                path: scene.route.path,
-                now: scene.route.frenet[w.current],
-                edn: &edn,
-                past: &track.points[n - T_H..],
-                routes: plan.modes(),
-            };
-            let mut modes = ModeSet::default();
-            learned_modes(&self.model, &sgn, &inputs, &mut self.scratch, &mut modes);
-            self.served[agent] = Some(modes);
-        }
+        let scene = build_scene(&mut routing, w, &self.scene)?;
+        let graph = SemanticGraph::from_scene(&scene, &routing);
+        let (sgn, edn) = model_inputs(&routing, &scene, &graph)?;
+        let plan = super::path_follow::plan(
+            map,
+            &observations(track, w.current),
+            velocity(track, w.current).length(),
+            &mut scratch.routes,
+        );
+        let inputs = ModeInputs {
+            map,
+            path: scene.route.path,
+            now: scene.route.frenet[w.current],
+            edn: &edn,
+            past: &track.points[n - T_H..],
+            routes: plan.modes(),
+        };
+        let mut modes = ModeSet::default();
+        learned_modes(&self.model, &sgn, &inputs, &mut scratch.net, &mut modes);
+        Some(modes)
     }
 }
 
 impl Predictor for HatnPredictor {
-    type TrackState = ();
+    type TrackState = SlotScratch;
 
     fn name(&self) -> &'static str {
         "hatn"
     }
 
-    /// The work is in `prepare`; `predict` only copies.
+    /// A vehicle costs hundreds of microseconds: two are worth a thread wake-up.
     fn parallel_min_agents(&self) -> usize {
-        usize::MAX
+        2
     }
 
     fn prepare(&mut self, view: &TickView<'_>) {
-        self.served.iter_mut().for_each(|s| *s = None);
-        if self.served.len() < view.agents.len() {
-            self.served.resize(view.agents.len(), None);
-        }
-        if let Some(map) = view.map {
-            self.serve_tick(map, view);
+        let mut order: Vec<usize> = (0..view.agents.len()).collect();
+        order.sort_by_key(|&a| view.track(a).id);
+        self.rec.tracks.clear();
+        self.track_of
+            .resize(view.agents.len().max(self.track_of.len()), 0);
+        for (ti, &a) in order.iter().enumerate() {
+            self.rec
+                .tracks
+                .push(online_track(view.track(a), view.stamp_ns));
+            self.track_of[a] = ti;
         }
     }
 
@@ -168,11 +170,11 @@ impl Predictor for HatnPredictor {
         &self,
         view: &TickView<'_>,
         agent: usize,
-        state: &mut (),
+        scratch: &mut SlotScratch,
         out: &mut AgentPrediction,
     ) {
-        let Some(Some(set)) = self.served.get(agent) else {
-            self.fallback.predict(view, agent, state, out);
+        let Some(set) = view.map.and_then(|map| self.serve(map, agent, scratch)) else {
+            self.fallback.predict(view, agent, &mut (), out);
             return;
         };
         let cv = &self.fallback.cv;
