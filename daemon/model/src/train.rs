@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::dataset::Dataset;
 use crate::model::{CpuBackend, Hatn, edn_history, node_rows, nodes_in, rows, sgn_batch, to_vec};
-use crate::net::{Edn, Sgn, edn_loss, sgn_loss};
+use crate::net::{Edn, Sgn, SgnLoss, SgnOutput, edn_loss, sgn_loss};
 use hatn_core::learned::config::HatnConfig;
 
 /// One line of the JSON-lines training log.
@@ -115,15 +115,14 @@ fn vector(v: Vec<f32>, device: &Device) -> Tensor<1> {
     Tensor::from_data(TensorData::new(v, [n]), device)
 }
 
-/// One SGN optimisation step on rows `idx`; returns the loss.
-pub fn sgn_step(
-    sgn: Sgn,
-    optim: &mut burn::optim::ModuleOptimizer,
+/// The SGN on rows `idx` (cut to their largest graph's nodes, returned) and its loss.
+fn sgn_forward_loss(
+    sgn: &Sgn,
     d: &Dataset,
     idx: &[usize],
     cfg: &HatnConfig,
     device: &Device,
-) -> (Sgn, f64) {
+) -> (SgnOutput, usize, SgnLoss) {
     let n = nodes_in(d, idx);
     let out = sgn.forward(&sgn_batch(d, idx, n, device));
     let (onehot, labelled) = label_onehot(d, idx, n, device);
@@ -135,6 +134,19 @@ pub fn sgn_step(
         labelled,
         cfg.sgn.beta,
     );
+    (out, n, loss)
+}
+
+/// One SGN optimisation step on rows `idx`; returns the loss.
+pub fn sgn_step(
+    sgn: Sgn,
+    optim: &mut burn::optim::ModuleOptimizer,
+    d: &Dataset,
+    idx: &[usize],
+    cfg: &HatnConfig,
+    device: &Device,
+) -> (Sgn, f64) {
+    let (_, _, loss) = sgn_forward_loss(&sgn, d, idx, cfg, device);
     let value = scalar(loss.total.clone());
     let grads = GradientsParams::from_grads(loss.total.backward(), &sgn);
     (optim.step(cfg.train.sgn_lr, sgn, grads), value)
@@ -175,17 +187,7 @@ fn sgn_validate(
     let (mut loss, mut err, mut right, mut labelled) = (0.0, 0.0, 0usize, 0usize);
     let mut goals = Vec::with_capacity(d.n);
     for chunk in all.chunks(512) {
-        let n = nodes_in(d, chunk);
-        let out = sgn.forward(&sgn_batch(d, chunk, n, device));
-        let (onehot, l) = label_onehot(d, chunk, n, device);
-        let terms = sgn_loss(
-            &out,
-            per_node(&d.goal, chunk, n, device),
-            per_node(&d.goal_mask, chunk, n, device),
-            onehot,
-            l,
-            cfg.sgn.beta,
-        );
+        let (out, n, terms) = sgn_forward_loss(sgn, d, chunk, cfg, device);
         loss += scalar(terms.total) * chunk.len() as f64;
         let g = to_vec(out.goal_mean())?;
         let p = to_vec(out.insertion_logp)?;
