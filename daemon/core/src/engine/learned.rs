@@ -5,10 +5,10 @@
 //! recording that ends now (one contiguous track per agent, frames counted back from the
 //! snapshot's stamp). Then [`Predictor::predict`], on both of the tick's threads, builds each
 //! vehicle's scene and semantic graph from it with the code `hatn eval --route inferred` runs on
-//! a recording file, the model's inputs with [`model_inputs`] and its modes with
-//! [`learned_modes`] (route candidates from the same route inference). So a replayed recording
-//! is served what offline evaluation scores. Each call routes the vehicles it needs itself (no
-//! cache shared between threads); the forward passes use the vehicle slot's own scratch.
+//! a recording file, and its modes with [`scene_modes`], the call `hatn eval --model` makes
+//! (model inputs, route candidates from the same route inference, SGN, EDN). So a replayed
+//! recording is served what offline evaluation scores. Each call routes the vehicles it needs
+//! itself (no cache shared between threads); the forward passes use the slot's own scratch.
 //!
 //! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
 //! steps, so never `SHORT_HISTORY`). Every other agent is [`PathCv`]'s, with its bits and
@@ -26,12 +26,10 @@ use super::predictor::{Predictor, TickView};
 use super::tracks::TrackedAgent;
 use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::learned::LearnedModel;
-use crate::learned::features::model_inputs;
-use crate::learned::modes::{ModeInputs, ModeSet, learned_modes};
+use crate::learned::modes::{ModeSet, scene_modes};
 use crate::learned::net::Scratch;
 use crate::map::Map;
-use crate::scene::motion::velocity;
-use crate::scene::routes::{RouteInference, observations};
+use crate::scene::routes::RouteInference;
 use crate::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
 
 /// Nanoseconds per frame of the online recording (the 10 Hz perception cycle).
@@ -119,24 +117,18 @@ impl HatnPredictor {
         };
         let scene = build_scene(&mut routing, w, &self.scene)?;
         let graph = SemanticGraph::from_scene(&scene, &routing);
-        let (sgn, edn) = model_inputs(&routing, &scene, &graph)?;
-        let plan = super::path_follow::plan(
-            map,
-            &observations(track, w.current),
-            velocity(track, w.current).length(),
-            &mut scratch.routes,
-        );
-        let inputs = ModeInputs {
-            map,
-            path: scene.route.path,
-            now: scene.route.frenet[w.current],
-            edn: &edn,
-            past: &track.points[n - T_H..],
-            routes: plan.modes(),
-        };
         let mut modes = ModeSet::default();
-        learned_modes(&self.model, &sgn, &inputs, &mut scratch.net, &mut modes);
-        Some(modes)
+        let (routes, net) = (&mut scratch.routes, &mut scratch.net);
+        scene_modes(
+            &self.model,
+            &routing,
+            &scene,
+            &graph,
+            routes,
+            net,
+            &mut modes,
+        )
+        .then_some(modes)
     }
 }
 

@@ -15,11 +15,9 @@ use hatn_types::T_F;
 
 use super::features::model_inputs;
 use super::model::LearnedModel;
-use super::modes::{ModeInputs, ModeSet, learned_modes};
+use super::modes::{ModeSet, scene_modes};
 use super::net::Scratch;
-use crate::engine::path_follow::plan;
-use crate::scene::motion::velocity;
-use crate::scene::routes::{RouteInference, observations};
+use crate::scene::routes::RouteInference;
 use hatn_types::T_H;
 
 pub struct ModelColumn<'a> {
@@ -44,34 +42,18 @@ impl<'a> ModelColumn<'a> {
 
 impl LearnedPredictor for ModelColumn<'_> {
     fn push(&mut self, routing: &Routing, scene: &EgoScene, graph: &SemanticGraph) -> bool {
-        let Some((sgn, edn)) = model_inputs(routing, scene, graph) else {
-            return false;
-        };
-        let track = &routing.rec.tracks[scene.window.track];
-        let now = scene.window.current;
-        // The route candidates hatnd would see: inferred from this window's past.
-        let speed = velocity(track, now).length();
-        let routes = plan(
-            routing.map,
-            &observations(track, now),
-            speed,
-            &mut self.routes,
-        );
-        let inputs = ModeInputs {
-            map: routing.map,
-            path: scene.route.path,
-            now: scene.route.frenet[now],
-            edn: &edn,
-            past: &track.points[now + 1 - T_H..=now],
-            routes: routes.modes(),
-        };
-        learned_modes(
-            self.model,
-            &sgn,
-            &inputs,
-            &mut self.scratch,
+        let (model, routes, scratch) = (self.model, &mut self.routes, &mut self.scratch);
+        if !scene_modes(
+            model,
+            routing,
+            scene,
+            graph,
+            routes,
+            scratch,
             &mut self.modes,
-        );
+        ) {
+            return false;
+        }
         let modes = self.modes.modes();
         self.out.push(LearnedOutput {
             trajectory: modes[0].trajectory,

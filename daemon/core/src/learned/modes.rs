@@ -20,9 +20,12 @@ use super::model::LearnedModel;
 use super::net::{Increments, Scratch, SgnOutput};
 use crate::Trajectory;
 use crate::data::TrackPoint;
+use crate::engine::path_follow::plan;
 use crate::frenet::Frenet;
 use crate::map::{Map, PathId};
-use crate::scene::routes::{RouteCandidate, project_track};
+use crate::scene::motion::velocity;
+use crate::scene::routes::{RouteCandidate, RouteInference, observations, project_track};
+use crate::scene::{EgoScene, Routing, SemanticGraph};
 
 pub const MIN_COMPONENT_WEIGHT: f32 = 0.05;
 pub const MIN_COMPONENT_SPREAD_M: f32 = 1.0;
@@ -176,4 +179,39 @@ pub fn learned_modes(
             .iter_mut()
             .for_each(|m| m.probability /= sum);
     }
+}
+
+/// The modes of one ego scene and its graph, from its inputs ([`super::features::model_inputs`])
+/// and the route candidates inferred from its past: the one call of `hatn eval --model` and of
+/// hatnd. `false` when the model cannot take the scene (fewer than T_H observations).
+pub fn scene_modes(
+    model: &LearnedModel,
+    routing: &Routing,
+    scene: &EgoScene,
+    graph: &SemanticGraph,
+    routes: &mut RouteInference,
+    s: &mut Scratch,
+    out: &mut ModeSet,
+) -> bool {
+    let Some((sgn, edn)) = super::features::model_inputs(routing, scene, graph) else {
+        return false;
+    };
+    let track = &routing.rec.tracks[scene.window.track];
+    let now = scene.window.current;
+    let plan = plan(
+        routing.map,
+        &observations(track, now),
+        velocity(track, now).length(),
+        routes,
+    );
+    let inputs = ModeInputs {
+        map: routing.map,
+        path: scene.route.path,
+        now: scene.route.frenet[now],
+        edn: &edn,
+        past: &track.points[now + 1 - T_H..=now],
+        routes: plan.modes(),
+    };
+    learned_modes(model, &sgn, &inputs, s, out);
+    true
 }
