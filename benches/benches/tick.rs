@@ -1,10 +1,14 @@
 //! One engine tick (validate, histories, prediction into the frame) for 8, 32, 64 and 128
-//! vehicles, on one and on two threads: constant velocity on parallel lanes, and the
-//! route-aware path_cv on a simulated intersection (vehicles replaying its tracks).
+//! vehicles, on one and on two threads: constant velocity on parallel lanes, the route-aware
+//! path_cv on a simulated intersection (vehicles replaying its tracks), and the learned model
+//! (the built-in one, as `hatnd --model` serves it) on the same intersection.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use hatn_benches::{TICK_NS, engine, fill_from_tracks, frame, parallel_lanes, simulated_vehicles};
-use hatn_core::engine::{Engine, EngineConfig, PathCv};
+use std::sync::Arc;
+
+use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv};
+use hatn_core::learned::LearnedModel;
 
 fn tick(c: &mut Criterion) {
     let mut g = c.benchmark_group("engine_tick");
@@ -56,5 +60,42 @@ fn tick_path_cv(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, tick, tick_path_cv);
+fn tick_hatn(c: &mut Criterion) {
+    let (map, tracks) = simulated_vehicles();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tools/models/sim-intersection");
+    let model = match LearnedModel::load(&dir) {
+        Ok(m) => Arc::new(m),
+        Err(e) => panic!("loading the built-in model: {e:#}"),
+    };
+    let mut g = c.benchmark_group("engine_tick_hatn");
+    for threads in [1, 2] {
+        for n in [8usize, 32, 64, 128] {
+            // hatnd's split with a model (its `parallel_min_agents` default).
+            let cfg = EngineConfig {
+                threads,
+                parallel_min_agents: 2,
+                ..EngineConfig::default()
+            };
+            let predictor = HatnPredictor::new(model.clone(), PathCv::default());
+            let mut e = match Engine::new(cfg, predictor, Some(map.clone())) {
+                Ok(e) => e,
+                Err(e) => panic!("starting the engine: {e}"),
+            };
+            let mut s = parallel_lanes(1, 0);
+            let mut out = frame();
+            let mut k = 1u64;
+            g.bench_with_input(BenchmarkId::new(format!("{threads}thr"), n), &n, |b, _| {
+                b.iter(|| {
+                    k += 1;
+                    fill_from_tracks(&mut s, k, n, &tracks);
+                    e.tick(&s, &mut out).ok()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, tick, tick_path_cv, tick_hatn);
 criterion_main!(benches);

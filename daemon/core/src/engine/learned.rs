@@ -7,8 +7,9 @@
 //! vehicle's scene and semantic graph from it with the code `hatn eval --route inferred` runs on
 //! a recording file, and its modes with [`scene_modes`], the call `hatn eval --model` makes
 //! (model inputs, route candidates from the same route inference, SGN, EDN). So a replayed
-//! recording is served what offline evaluation scores. Each call routes the vehicles it needs
-//! itself (no cache shared between threads); the forward passes use the slot's own scratch.
+//! recording is served what offline evaluation scores. `prepare` also infers every vehicle's
+//! route once; each call starts its routing from those; the forward passes use the slot's own
+//! scratch.
 //!
 //! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
 //! steps, so never `SHORT_HISTORY`). Every other agent is [`PathCv`]'s, with its bits and
@@ -29,7 +30,7 @@ use crate::learned::LearnedModel;
 use crate::learned::modes::{ModeSet, scene_modes};
 use crate::learned::net::Scratch;
 use crate::map::Map;
-use crate::scene::routes::RouteInference;
+use crate::scene::routes::{RouteInference, TrackPath};
 use crate::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
 
 /// Nanoseconds per frame of the online recording (the 10 Hz perception cycle).
@@ -43,8 +44,10 @@ pub struct HatnPredictor {
     fallback: PathCv,
     /// This tick's agents as a recording that ends now, sorted by track id...
     rec: Recording,
-    /// ...and the track of each agent (index into `TickView::agents`).
+    /// ...the track of each agent (index into `TickView::agents`)...
     track_of: Vec<usize>,
+    /// ...and every track's inferred route now, which each vehicle's scene starts from.
+    routes: Vec<Option<TrackPath>>,
 }
 
 /// Per track slot: the buffers of its forward passes and route inference.
@@ -66,6 +69,7 @@ impl HatnPredictor {
                 tracks: Vec::with_capacity(MAX_AGENTS),
             },
             track_of: vec![0; MAX_AGENTS],
+            routes: Vec::with_capacity(MAX_AGENTS),
         }
     }
 }
@@ -110,7 +114,7 @@ impl HatnPredictor {
         if !track.kind.is_vehicle() || n < T_H || track.points[n - 1].frame != NOW_FRAME {
             return None;
         }
-        let mut routing = Routing::inferred(map, &self.rec);
+        let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
         let w = Window {
             track: ti,
             current: n - 1,
@@ -155,6 +159,11 @@ impl Predictor for HatnPredictor {
                 .tracks
                 .push(online_track(view.track(a), view.stamp_ns));
             self.track_of[a] = ti;
+        }
+        // Route inference of every vehicle once, serially: each scene needs its neighbours'.
+        self.routes.clear();
+        if let Some(map) = view.map {
+            self.routes = Routing::infer_all(map, &self.rec, NOW_FRAME);
         }
     }
 

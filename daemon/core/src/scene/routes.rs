@@ -113,6 +113,32 @@ impl<'a> Routing<'a> {
         self.mode
     }
 
+    /// The inferred route at `frame` of every track (`None` where it has none there), to seed
+    /// other routings of the same recording with [`Routing::inferred_seeded`].
+    pub fn infer_all(map: &'a Map, rec: &'a Recording, frame: i64) -> Vec<Option<TrackPath>> {
+        let mut r = Self::inferred(map, rec);
+        (0..rec.tracks.len()).map(|t| r.route(t, frame)).collect()
+    }
+
+    /// Inferred routes, with those of `seed` (from [`Routing::infer_all`] at `frame`) already
+    /// known, so routings built per vehicle on several threads share that work.
+    pub fn inferred_seeded(
+        map: &'a Map,
+        rec: &'a Recording,
+        frame: i64,
+        seed: &[Option<TrackPath>],
+    ) -> Self {
+        let mut r = Self::inferred(map, rec);
+        for (t, route) in seed.iter().enumerate() {
+            r.inferred
+                .insert((t, frame), route.as_ref().map(|p| p.path));
+            if let Some(p) = route {
+                r.projected.insert((t, p.path), p.frenet.clone());
+            }
+        }
+        r
+    }
+
     /// The path of `track` as known at `frame` (the frame is ignored by the oracle).
     pub fn route(&mut self, track: usize, frame: i64) -> Option<TrackPath> {
         match self.mode {
