@@ -7,7 +7,7 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use hatn_benches::{TICK_NS, engine, fill_from_tracks, frame, parallel_lanes, simulated_vehicles};
 use std::sync::Arc;
 
-use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv};
+use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor};
 use hatn_core::learned::LearnedModel;
 
 fn tick(c: &mut Criterion) {
@@ -32,16 +32,24 @@ fn tick(c: &mut Criterion) {
     g.finish();
 }
 
-fn tick_path_cv(c: &mut Criterion) {
+/// `predictor()` on the simulated intersection's replayed vehicles, 8 to 128, one and two
+/// threads, splitting from `parallel_min_agents`.
+fn replayed<P: Predictor>(
+    c: &mut Criterion,
+    group: &str,
+    parallel_min_agents: usize,
+    predictor: impl Fn() -> P,
+) {
     let (map, tracks) = simulated_vehicles();
-    let mut g = c.benchmark_group("engine_tick_path_cv");
+    let mut g = c.benchmark_group(group);
     for threads in [1, 2] {
         for n in [8usize, 32, 64, 128] {
             let cfg = EngineConfig {
                 threads,
+                parallel_min_agents,
                 ..EngineConfig::default()
             };
-            let mut e = match Engine::new(cfg, PathCv::default(), Some(map.clone())) {
+            let mut e = match Engine::new(cfg, predictor(), Some(map.clone())) {
                 Ok(e) => e,
                 Err(e) => panic!("starting the engine: {e}"),
             };
@@ -60,41 +68,26 @@ fn tick_path_cv(c: &mut Criterion) {
     g.finish();
 }
 
+fn tick_path_cv(c: &mut Criterion) {
+    replayed(
+        c,
+        "engine_tick_path_cv",
+        EngineConfig::default().parallel_min_agents,
+        PathCv::default,
+    );
+}
+
 fn tick_hatn(c: &mut Criterion) {
-    let (map, tracks) = simulated_vehicles();
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../daemon/tools/models/sim-intersection");
     let model = match LearnedModel::load(&dir) {
         Ok(m) => Arc::new(m),
         Err(e) => panic!("loading the built-in model: {e:#}"),
     };
-    let mut g = c.benchmark_group("engine_tick_hatn");
-    for threads in [1, 2] {
-        for n in [8usize, 32, 64, 128] {
-            // hatnd's split with a model (its `parallel_min_agents` default).
-            let cfg = EngineConfig {
-                threads,
-                parallel_min_agents: 2,
-                ..EngineConfig::default()
-            };
-            let predictor = HatnPredictor::new(model.clone(), PathCv::default());
-            let mut e = match Engine::new(cfg, predictor, Some(map.clone())) {
-                Ok(e) => e,
-                Err(e) => panic!("starting the engine: {e}"),
-            };
-            let mut s = parallel_lanes(1, 0);
-            let mut out = frame();
-            let mut k = 1u64;
-            g.bench_with_input(BenchmarkId::new(format!("{threads}thr"), n), &n, |b, _| {
-                b.iter(|| {
-                    k += 1;
-                    fill_from_tracks(&mut s, k, n, &tracks);
-                    e.tick(&s, &mut out).ok()
-                })
-            });
-        }
-    }
-    g.finish();
+    // hatnd's split with a model (its `parallel_min_agents` default).
+    replayed(c, "engine_tick_hatn", 2, || {
+        HatnPredictor::new(model.clone(), PathCv::default())
+    });
 }
 
 criterion_group!(benches, tick, tick_path_cv, tick_hatn);
