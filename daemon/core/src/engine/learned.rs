@@ -161,10 +161,9 @@ impl Predictor for HatnPredictor {
             self.track_of[a] = ti;
         }
         // Route inference of every vehicle once, serially: each scene needs its neighbours'.
-        self.routes.clear();
-        if let Some(map) = view.map {
-            self.routes = Routing::infer_all(map, &self.rec, NOW_FRAME);
-        }
+        self.routes = view.map.map_or_else(Vec::new, |map| {
+            Routing::infer_all(map, &self.rec, NOW_FRAME)
+        });
     }
 
     fn predict(

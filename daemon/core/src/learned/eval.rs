@@ -1,6 +1,6 @@
-//! The served model as the `hatn` column of `hatn eval --model`: each sample's inputs come from
-//! [`super::features::model_inputs`], its prediction from [`LearnedModel::predict`], the same
-//! calls hatnd makes.
+//! The served model as the `hatn` column of `hatn eval --model`: each sample's modes come from
+//! [`scene_modes`], the call hatnd makes; and `hatn eval --adapt`'s replay with online
+//! adaptation.
 
 use crate::data::Window;
 use crate::eval::{ErrorAccumulator, LearnedOutput, LearnedPredictor, future};
