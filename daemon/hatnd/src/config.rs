@@ -9,6 +9,7 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
 use hatn_core::engine::{EngineConfig, Limits};
+use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::map::Origin;
 
 /// Every setting, all optional: unset means "take it from the next layer".
@@ -32,6 +33,25 @@ pub struct Settings {
     /// paths (constant velocity without --map)
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// With --model: adapt each vehicle's EDN output layer online from its own recent errors
+    /// (MEKF) [default: false]
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub adapt: Option<bool>,
+    /// MEKF initial parameter covariance P0 = p0 · I [default: 0.01]
+    #[arg(long)]
+    pub mekf_p0: Option<f32>,
+    /// MEKF forgetting factor λ, in (0, 1] [default: 0.999999]
+    #[arg(long)]
+    pub mekf_lambda: Option<f32>,
+    /// MEKF measurement noise R = σ_r · I, m² [default: 0.01]
+    #[arg(long)]
+    pub mekf_sigma_r: Option<f32>,
+    /// MEKF process noise Q = σ_q · I [default: 0]
+    #[arg(long)]
+    pub mekf_sigma_q: Option<f32>,
+    /// Steps τ of each MEKF correction, 1 to 10 [default: 1]
+    #[arg(long)]
+    pub mekf_tau: Option<usize>,
     /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)
     /// [default: 100]
     #[arg(long)]
@@ -130,6 +150,12 @@ impl Settings {
             map: self.map.or(lower.map),
             origin: self.origin.or(lower.origin),
             model: self.model.or(lower.model),
+            adapt: self.adapt.or(lower.adapt),
+            mekf_p0: self.mekf_p0.or(lower.mekf_p0),
+            mekf_lambda: self.mekf_lambda.or(lower.mekf_lambda),
+            mekf_sigma_r: self.mekf_sigma_r.or(lower.mekf_sigma_r),
+            mekf_sigma_q: self.mekf_sigma_q.or(lower.mekf_sigma_q),
+            mekf_tau: self.mekf_tau.or(lower.mekf_tau),
             heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
             poll_ms: self.poll_ms.or(lower.poll_ms),
             cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
@@ -156,6 +182,8 @@ pub struct ServiceConfig {
     pub map: Option<PathBuf>,
     pub origin: Origin,
     pub model: Option<PathBuf>,
+    /// Online adaptation of the model's vehicles, when on.
+    pub adapt: Option<MekfConfig>,
     pub heartbeat_ms: u64,
     pub poll_ms: u64,
     pub cleanup_every_s: f64,
@@ -169,6 +197,22 @@ impl ServiceConfig {
         let d = EngineConfig::default();
         let limits = Limits::default();
         let has_model = s.model.is_some();
+        let m = MekfConfig::default();
+        let mekf = MekfConfig {
+            p0: s.mekf_p0.unwrap_or(m.p0),
+            lambda: s.mekf_lambda.unwrap_or(m.lambda),
+            sigma_r: s.mekf_sigma_r.unwrap_or(m.sigma_r),
+            sigma_q: s.mekf_sigma_q.unwrap_or(m.sigma_q),
+            tau: s.mekf_tau.unwrap_or(m.tau),
+        };
+        let adapt = s.adapt.unwrap_or(false);
+        anyhow::ensure!(
+            !adapt || has_model,
+            "adapt = true needs a model (--model) to adapt"
+        );
+        if adapt {
+            mekf.validate()?;
+        }
         let cfg = ServiceConfig {
             prefix: s
                 .prefix
@@ -179,6 +223,7 @@ impl ServiceConfig {
                 None => Origin::Auto,
             },
             model: s.model,
+            adapt: adapt.then_some(mekf),
             heartbeat_ms: s.heartbeat_ms.unwrap_or(100),
             poll_ms: s.poll_ms.unwrap_or(20),
             cleanup_every_s: s.cleanup_every_s.unwrap_or(2.0),

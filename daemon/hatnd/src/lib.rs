@@ -69,7 +69,7 @@ pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
                 );
             }
             let m = LearnedModel::load(dir).with_context(|| format!("model {}", dir.display()))?;
-            tracing::info!(model = %dir.display(), "model loaded");
+            tracing::info!(model = %dir.display(), adapt = ?config.adapt, "model loaded");
             Some(Arc::new(m))
         }
         None => None,
@@ -104,7 +104,10 @@ pub fn run(loaded: Loaded, opts: RunOptions) -> anyhow::Result<RunSummary> {
     const THREAD: &str = "starting the engine's second thread";
     match (loaded.map.clone(), loaded.model.clone()) {
         (Some(map), Some(model)) => {
-            let predictor = HatnPredictor::new(model, PathCv::default());
+            let mut predictor = HatnPredictor::new(model, PathCv::default());
+            if let Some(mekf) = loaded.config.adapt {
+                predictor = predictor.with_adaptation(mekf);
+            }
             let engine = Engine::new(loaded.config.engine, predictor, Some(map)).context(THREAD)?;
             serve(&loaded.config, engine, opts)
         }

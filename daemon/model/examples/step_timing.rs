@@ -41,7 +41,7 @@ fn main() -> anyhow::Result<()> {
             sgn = sgn_step(sgn, &mut o1, &d, &idx, &cfg, &device).0;
             let a = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            edn = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-3, &device).0;
+            edn = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-3, 0.0, &device).0;
             let e = t.elapsed().as_secs_f64();
             if i >= warm {
                 t_sgn += a;

@@ -332,5 +332,22 @@ pub fn edn_loss(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
     (diff.powf_scalar(2.0).sum_dim(2) + 1e-6).sqrt().mean()
 }
 
+/// The EDN's training loss: [`edn_loss`] with step k (1-based) weighted `1 + near_weight / k`,
+/// the weights normalised to a mean of 1 (see `EdnConfig::near_weight`).
+pub fn edn_training_loss(pred: Tensor<3>, target: Tensor<3>, near_weight: f64) -> Tensor<1> {
+    if near_weight == 0.0 {
+        return edn_loss(pred, target);
+    }
+    let device = pred.device();
+    let raw: Vec<f32> = (1..=T_F)
+        .map(|k| (1.0 + near_weight / k as f64) as f32)
+        .collect();
+    let mean = raw.iter().sum::<f32>() / T_F as f32;
+    let w: Vec<f32> = raw.iter().map(|v| v / mean).collect();
+    let w = Tensor::<3>::from_data(TensorData::new(w, [1, T_F, 1]), &device);
+    let diff = (pred - target).cumsum(1);
+    ((diff.powf_scalar(2.0).sum_dim(2) + 1e-6).sqrt() * w).mean()
+}
+
 /// Nodes in a batch's padded tensors.
 pub const NODES: usize = MAX_NODES;

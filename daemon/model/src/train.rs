@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::dataset::Dataset;
 use crate::model::{CpuBackend, Hatn, edn_history, node_rows, nodes_in, rows, sgn_batch, to_vec};
-use crate::net::{Edn, Sgn, SgnLoss, SgnOutput, edn_loss, sgn_loss};
+use crate::net::{Edn, Sgn, SgnLoss, SgnOutput, edn_loss, edn_training_loss, sgn_loss};
 use hatn_core::learned::config::HatnConfig;
 
 /// One line of the JSON-lines training log.
@@ -153,6 +153,7 @@ pub fn sgn_step(
 }
 
 /// One EDN optimisation step on rows `idx` with goals `goal` (m, one per row).
+#[allow(clippy::too_many_arguments)]
 pub fn edn_step(
     edn: Edn,
     optim: &mut burn::optim::ModuleOptimizer,
@@ -160,10 +161,11 @@ pub fn edn_step(
     idx: &[usize],
     goal: Vec<f32>,
     lr: f64,
+    near_weight: f64,
     device: &Device,
 ) -> (Edn, f64) {
     let pred = edn.forward(edn_history(d, idx, device), vector(goal, device));
-    let loss = edn_loss(pred, targets(d, idx, device));
+    let loss = edn_training_loss(pred, targets(d, idx, device), near_weight);
     let value = scalar(loss.clone());
     let grads = GradientsParams::from_grads(loss.backward(), &edn);
     (optim.step(lr, edn, grads), value)
@@ -236,6 +238,7 @@ struct EdnEpochs<'a> {
     val_goals: &'a [f32],
     val_true: &'a [f32],
     batch: usize,
+    near_weight: f64,
     inner: &'a Device,
     device: &'a Device,
 }
@@ -261,7 +264,16 @@ impl EdnEpochs<'_> {
         let mut total = 0.0;
         for chunk in order.chunks(self.batch) {
             let goal = chunk.iter().map(|&i| goals[i]).collect();
-            let (next, loss) = edn_step(edn, optim, self.train, chunk, goal, lr, self.device);
+            let (next, loss) = edn_step(
+                edn,
+                optim,
+                self.train,
+                chunk,
+                goal,
+                lr,
+                self.near_weight,
+                self.device,
+            );
             edn = next;
             total += loss * chunk.len() as f64;
             progress.batch(loss);
@@ -362,6 +374,7 @@ pub fn train(
         val_goals: &val_goals,
         val_true: &val_true,
         batch: tc.batch,
+        near_weight: config.edn.near_weight,
         inner: &inner,
         device: &device,
     };

@@ -95,7 +95,7 @@ fn a_tiny_model_overfits_a_handful_of_samples() {
     let mut edn_last = 0.0;
     for _ in 0..600 {
         sgn = sgn_step(sgn, &mut o1, &d, &idx, &cfg, &device).0;
-        let (next, loss) = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-2, &device);
+        let (next, loss) = edn_step(edn, &mut o2, &d, &idx, goal.clone(), 1e-2, 0.0, &device);
         edn = next;
         edn0.get_or_insert(loss);
         edn_last = loss;

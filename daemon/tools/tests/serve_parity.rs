@@ -8,11 +8,12 @@ use std::sync::Arc;
 
 use hatn::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::Trajectory;
-use hatn_core::data::windows;
-use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv};
-use hatn_core::eval::LearnedPredictor as _;
+use hatn_core::data::{Recording, windows};
+use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor};
+use hatn_core::eval::{LearnedPredictor as _, assign_recording};
 use hatn_core::learned::LearnedModel;
-use hatn_core::learned::eval::ModelColumn;
+use hatn_core::learned::adapt::MekfConfig;
+use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
 use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
@@ -23,23 +24,146 @@ fn builtin_model() -> LearnedModel {
     LearnedModel::load(&dir).expect("the built-in model loads")
 }
 
-#[test]
-fn the_engine_serves_what_offline_evaluation_predicts() {
+/// A simulated intersection recording, rounded to f32 as the wire carries it (so the engine and
+/// the offline side see equal inputs), and its map.
+fn simulated_recording(seed: u64) -> (Arc<Map>, Recording) {
     let sim = simulate(&SimConfig {
         scene: SceneKind::Intersection,
-        seed: 21,
+        seed,
         duration_s: 30.0,
         ..SimConfig::default()
     })
     .expect("simulating");
     let map = Arc::new(Map::from_osm_str(&sim.scene_name, &sim.osm).expect("the map loads"));
-    // The wire carries f32: round the recording the same way, so both sides see equal inputs.
     let mut rec = sim.recording.clone();
     for p in rec.tracks.iter_mut().flat_map(|t| t.points.iter_mut()) {
         p.pos = p.pos.as_vec2().as_dvec2();
         p.vel = p.vel.as_vec2().as_dvec2();
         p.yaw = f64::from(p.yaw as f32);
     }
+    (map, rec)
+}
+
+/// Feeds `rec` frame by frame through `engine` (stamps 0.1 s apart) and calls `check` with
+/// each frame number and the predictions served for it.
+fn serve_frames<P: Predictor>(
+    engine: &mut Engine<P>,
+    rec: &Recording,
+    mut check: impl FnMut(i64, &PredictionFrame),
+) {
+    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
+    let mut frame: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
+    let mut snap = Box::new(PerceptionSnapshot {
+        layout_version: LAYOUT_VERSION,
+        len: 0,
+        seq: 0,
+        stamp_ns: 0,
+        agents: [AgentState::default(); MAX_AGENTS],
+    });
+    for f in rec.first_frame()..=rec.last_frame() {
+        snap.len = 0;
+        snap.seq = (f - rec.first_frame() + 1) as u64;
+        snap.stamp_ns = snap.seq * 100_000_000;
+        for (ti, p) in rec.at_frame(f) {
+            assert!(snap.push(rec.tracks[ti].agent_state(p)));
+        }
+        engine.tick(&snap, &mut frame).expect("a valid snapshot");
+        check(f, &frame);
+    }
+}
+
+fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
+    (0..T_F)
+        .map(|k| {
+            ((f64::from(served[k][0]) - truth[k].x).powi(2)
+                + (f64::from(served[k][1]) - truth[k].y).powi(2))
+            .sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// With online adaptation, the engine serves each vehicle what `hatn eval --adapt --route
+/// inferred` predicts for it (each vehicle's filter fed the same observations in the same
+/// order), flags it ADAPTED, and the adapted trajectories differ from the trained ones.
+#[test]
+fn the_engine_adapts_as_offline_evaluation_does() {
+    let (map, rec) = simulated_recording(22);
+    let model = Arc::new(builtin_model());
+    let mekf = MekfConfig {
+        tau: 2,
+        sigma_r: 1e-4,
+        ..MekfConfig::default()
+    };
+    let mut scores = AdaptationScores {
+        keep_trajectories: true,
+        ..AdaptationScores::default()
+    };
+    let assigned = assign_recording(&map, &rec);
+    let mut routing = Routing::inferred(&map, &rec);
+    score_adaptation(
+        &mut routing,
+        &assigned,
+        &model,
+        &SceneConfig::default(),
+        mekf,
+        5,
+        &mut scores,
+    );
+    assert!(scores.updates > 100, "{} corrections", scores.updates);
+    let offline: HashMap<(u32, i64), Trajectory> = scores
+        .trajectories
+        .iter()
+        .map(|&(id, f, t)| ((id, f), t))
+        .collect();
+    assert!(offline.len() > 20, "only {} offline samples", offline.len());
+    let base = scores.base.summary();
+    let adapted = scores.adapted.summary();
+    assert_ne!(base.ade_3s, adapted.ade_3s, "adaptation changed nothing");
+
+    let config = EngineConfig {
+        threads: 2,
+        parallel_min_agents: 2,
+        ..EngineConfig::default()
+    };
+    let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
+    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let (mut compared, mut flagged, mut worst) = (0usize, 0usize, 0.0f64);
+    serve_frames(&mut engine, &rec, |f, frame| {
+        for a in frame.agents() {
+            assert!(
+                a.modes()
+                    .iter()
+                    .all(|m| m.points.iter().flatten().all(|v| v.is_finite())),
+                "a non-finite served position"
+            );
+            let Some(truth) = offline.get(&(a.track_id, f)) else {
+                continue;
+            };
+            assert!(a.status & status::MODEL != 0, "not served by the model");
+            flagged += usize::from(a.status & status::ADAPTED != 0);
+            worst = worst.max(distance(&a.modes()[0].points, truth));
+            compared += 1;
+        }
+    });
+    assert_eq!(
+        compared,
+        offline.len(),
+        "every offline sample served online"
+    );
+    assert!(
+        flagged * 10 >= compared * 9,
+        "{flagged} of {compared} flagged ADAPTED"
+    );
+    assert!(
+        worst < 5e-4,
+        "served and offline adapted trajectories differ by {worst} m"
+    );
+    eprintln!("{compared} adapted windows compared, worst difference {worst:.2e} m");
+}
+
+#[test]
+fn the_engine_serves_what_offline_evaluation_predicts() {
+    let (map, rec) = simulated_recording(21);
     let rec = &rec;
     let model = Arc::new(builtin_model());
 
@@ -71,24 +195,8 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
     };
     let predictor = HatnPredictor::new(model.clone(), PathCv::default());
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
-    // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
-    let mut frame: Box<PredictionFrame> = unsafe { Box::new_zeroed().assume_init() };
-    let mut snap = Box::new(PerceptionSnapshot {
-        layout_version: LAYOUT_VERSION,
-        len: 0,
-        seq: 0,
-        stamp_ns: 0,
-        agents: [AgentState::default(); MAX_AGENTS],
-    });
     let (mut compared, mut worst) = (0usize, 0.0f64);
-    for f in rec.first_frame()..=rec.last_frame() {
-        snap.len = 0;
-        snap.seq = (f - rec.first_frame() + 1) as u64;
-        snap.stamp_ns = snap.seq * 100_000_000;
-        for (ti, p) in rec.at_frame(f) {
-            assert!(snap.push(rec.tracks[ti].agent_state(p)));
-        }
-        engine.tick(&snap, &mut frame).expect("a valid snapshot");
+    serve_frames(&mut engine, rec, |f, frame| {
         for a in frame.agents() {
             let Some(truth) = offline.get(&(a.track_id, f)) else {
                 continue;
@@ -99,16 +207,14 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
                 a.track_id,
                 a.status
             );
-            let served = &a.modes()[0].points;
-            for k in 0..T_F {
-                let d = ((f64::from(served[k][0]) - truth[k].x).powi(2)
-                    + (f64::from(served[k][1]) - truth[k].y).powi(2))
-                .sqrt();
-                worst = worst.max(d);
-            }
+            assert!(
+                a.status & status::ADAPTED == 0,
+                "adapted without adaptation"
+            );
+            worst = worst.max(distance(&a.modes()[0].points, truth));
             compared += 1;
         }
-    }
+    });
     assert_eq!(
         compared,
         offline.len(),

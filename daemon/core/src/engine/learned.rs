@@ -16,7 +16,16 @@
 //! without `MODEL`: a vehicle seen fewer than T_H contiguous steps, off the map, or with no
 //! scene; pedestrians and cyclists.
 //!
-//! The per-tick recording and scenes allocate; the forward passes reuse their scratch.
+//! With online adaptation ([`HatnPredictor::with_adaptation`]), each vehicle's slot keeps a
+//! [`VehicleAdaptation`]: created the first time the model serves the slot, put back to the
+//! trained layer (buffers kept) when a new vehicle takes the slot or its track restarts. Each
+//! tick its newest position corrects the filter with the prediction made τ ticks before
+//! (frames counted on the perception clock, so a pause or a repeated stamp skips corrections
+//! rather than mixing steps), then every mode is decoded with the adapted layer, and the
+//! status gains `ADAPTED` once a correction has been applied.
+//!
+//! The per-tick recording and scenes allocate; the forward passes and the filters reuse their
+//! buffers.
 
 use std::sync::Arc;
 
@@ -27,7 +36,8 @@ use super::predictor::{Predictor, TickView};
 use super::tracks::TrackedAgent;
 use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::learned::LearnedModel;
-use crate::learned::modes::{ModeSet, scene_modes};
+use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
+use crate::learned::modes::{Adapting, ModeSet, scene_modes};
 use crate::learned::net::Scratch;
 use crate::map::Map;
 use crate::scene::routes::{RouteInference, TrackPath};
@@ -48,19 +58,24 @@ pub struct HatnPredictor {
     track_of: Vec<usize>,
     /// ...and every track's inferred route now, which each vehicle's scene starts from.
     routes: Vec<Option<TrackPath>>,
+    /// Online adaptation of each vehicle's output layer, when on.
+    adapt: Option<MekfConfig>,
+    /// The trained output layer (each filter's start).
+    base_layer: Vec<f32>,
 }
 
-/// Per track slot: the buffers of its forward passes and route inference.
+/// Per track slot: the buffers of its forward passes and route inference, and its vehicle's
+/// adaptation state.
 #[derive(Default)]
 pub struct SlotScratch {
     net: Scratch,
     routes: RouteInference,
+    adaptation: Option<VehicleAdaptation>,
 }
 
 impl HatnPredictor {
     pub fn new(model: Arc<LearnedModel>, fallback: PathCv) -> Self {
         Self {
-            model,
             scene: SceneConfig::default(),
             fallback,
             rec: Recording {
@@ -70,8 +85,26 @@ impl HatnPredictor {
             },
             track_of: vec![0; MAX_AGENTS],
             routes: Vec::with_capacity(MAX_AGENTS),
+            base_layer: model.edn.output_parameters(),
+            adapt: None,
+            model,
         }
     }
+
+    /// Adapts every vehicle's output layer online with `mekf` (see the module docs).
+    pub fn with_adaptation(mut self, mekf: MekfConfig) -> Self {
+        self.adapt = Some(mekf);
+        self
+    }
+
+    pub fn adaptation(&self) -> Option<&MekfConfig> {
+        self.adapt.as_ref()
+    }
+}
+
+/// The perception step of a stamp (10 Hz frames since the clock's zero).
+fn frame_of(stamp_ns: u64) -> i64 {
+    (stamp_ns as f64 / FRAME_NS).round() as i64
 }
 
 /// The contiguous 10 Hz tail of `agent`'s history as a track whose last point is at
@@ -107,12 +140,25 @@ fn online_track(agent: &TrackedAgent, now_ns: u64) -> Track {
 impl HatnPredictor {
     /// The model's modes for agent `agent`, or `None` where it does not serve (see the module
     /// docs).
-    fn serve(&self, map: &Map, agent: usize, scratch: &mut SlotScratch) -> Option<ModeSet> {
+    fn serve(
+        &self,
+        map: &Map,
+        agent: usize,
+        stamp_ns: u64,
+        scratch: &mut SlotScratch,
+    ) -> Option<ModeSet> {
         let ti = *self.track_of.get(agent)?;
         let track = self.rec.tracks.get(ti)?;
         let n = track.points.len();
         if !track.kind.is_vehicle() || n < T_H || track.points[n - 1].frame != NOW_FRAME {
             return None;
+        }
+        let frame = frame_of(stamp_ns);
+        if let Some(cfg) = self.adapt {
+            let state = scratch
+                .adaptation
+                .get_or_insert_with(|| VehicleAdaptation::new(&self.base_layer, cfg));
+            state.observe(map, frame, track.points[n - 1].pos);
         }
         let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
         let w = Window {
@@ -123,12 +169,18 @@ impl HatnPredictor {
         let graph = SemanticGraph::from_scene(&scene, &routing);
         let mut modes = ModeSet::default();
         let (routes, net) = (&mut scratch.routes, &mut scratch.net);
+        let adapting = scratch
+            .adaptation
+            .as_mut()
+            .filter(|_| self.adapt.is_some())
+            .map(|state| Adapting { state, frame });
         scene_modes(
             &self.model,
             &routing,
             &scene,
             &graph,
             routes,
+            adapting,
             net,
             &mut modes,
         )
@@ -146,6 +198,13 @@ impl Predictor for HatnPredictor {
     /// A vehicle costs hundreds of microseconds: two are worth a thread wake-up.
     fn parallel_min_agents(&self) -> usize {
         2
+    }
+
+    /// Keeps the slot's buffers (the filter's covariance is the largest) for the next vehicle.
+    fn reset_state(&self, state: &mut SlotScratch) {
+        if let Some(a) = state.adaptation.as_mut() {
+            a.reset();
+        }
     }
 
     fn prepare(&mut self, view: &TickView<'_>) {
@@ -173,7 +232,10 @@ impl Predictor for HatnPredictor {
         scratch: &mut SlotScratch,
         out: &mut AgentPrediction,
     ) {
-        let Some(set) = view.map.and_then(|map| self.serve(map, agent, scratch)) else {
+        let served = view
+            .map
+            .and_then(|map| self.serve(map, agent, view.stamp_ns, scratch));
+        let Some(set) = served else {
             self.fallback.predict(view, agent, &mut (), out);
             return;
         };
@@ -195,5 +257,8 @@ impl Predictor for HatnPredictor {
         out.num_insertion = n as u32;
         out.goal_distance_m = intention.goal_mean_m();
         out.status |= status::MODEL | status::ROUTE_INFERRED;
+        if scratch.adaptation.as_ref().is_some_and(|a| a.adapted()) {
+            out.status |= status::ADAPTED;
+        }
     }
 }

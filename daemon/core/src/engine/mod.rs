@@ -355,7 +355,7 @@ impl<P: Predictor> Engine<P> {
                 yaw: a.yaw as f64,
             });
             if is_new || restart {
-                self.states[slot] = P::TrackState::default();
+                self.predictor.reset_state(&mut self.states[slot]);
             }
             self.tick_agents.push(TickAgent {
                 slot: slot as u32,

@@ -54,6 +54,12 @@ pub trait Predictor: Send + Sync {
         16
     }
 
+    /// Puts a slot's state back to what a vehicle seen for the first time gets (a new track in
+    /// the slot, or a restarted one). Override to keep buffers instead of reallocating them.
+    fn reset_state(&self, state: &mut Self::TrackState) {
+        *state = Self::TrackState::default();
+    }
+
     /// Tick-level work, once per tick, on one thread, before any [`Predictor::predict`]
     /// (route inference, semantic graphs, batching). Must not allocate after warm-up.
     fn prepare(&mut self, _view: &TickView<'_>) {}

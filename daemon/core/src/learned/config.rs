@@ -68,6 +68,12 @@ pub struct EdnConfig {
     /// Intention inputs of the decoder (inputs switched off are fed as zeros).
     #[serde(default)]
     pub intention: IntentionSignal,
+    /// Extra training weight of the near horizon: step k (1-based) of the loss weighs
+    /// `1 + near_weight / k` (normalised to a mean of 1). The decoder is autoregressive, so
+    /// with equal weights its first outputs are tuned for the far steps they feed; this
+    /// buys back the first tenths of a second. 0: plain mean displacement.
+    #[serde(default)]
+    pub near_weight: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,6 +125,7 @@ impl Default for HatnConfig {
                 rnn_hidden: 64,
                 dense: 64,
                 intention: IntentionSignal::GoalTime,
+                near_weight: 0.0,
             },
             train: TrainConfig {
                 seed: 1,
@@ -171,6 +178,10 @@ impl HatnConfig {
         anyhow::ensure!(
             self.edn.rnn_hidden > 0 && self.edn.dense > 0,
             "edn sizes must be positive"
+        );
+        anyhow::ensure!(
+            self.edn.near_weight.is_finite() && self.edn.near_weight >= 0.0,
+            "edn.near_weight must be finite and not negative"
         );
         anyhow::ensure!(self.train.batch > 0, "train.batch must be positive");
         Ok(())

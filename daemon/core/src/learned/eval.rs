@@ -8,12 +8,14 @@ use crate::frenet::Frenet;
 use crate::map::PathId;
 use crate::scene::{EgoScene, Routing, SceneConfig, SemanticGraph, build_scene};
 
-use super::adapt::{Mekf, MekfConfig};
+use glam::DVec2;
+
+use super::adapt::{MekfConfig, Replay, Update, VehicleAdaptation};
 use super::features::decode;
-use super::net::SgnOutput;
+use super::modes::Adapting;
+use crate::Trajectory;
 use hatn_types::T_F;
 
-use super::features::model_inputs;
 use super::model::LearnedModel;
 use super::modes::{ModeSet, scene_modes};
 use super::net::Scratch;
@@ -49,6 +51,7 @@ impl LearnedPredictor for ModelColumn<'_> {
             scene,
             graph,
             routes,
+            None,
             scratch,
             &mut self.modes,
         ) {
@@ -69,20 +72,91 @@ impl LearnedPredictor for ModelColumn<'_> {
     }
 }
 
+/// Mean displacement (m) over some predictions' steps.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MeanError {
+    sum: f64,
+    n: u64,
+}
+
+impl MeanError {
+    fn add(&mut self, predicted: &[DVec2], truth: &[DVec2]) {
+        for (p, t) in predicted.iter().zip(truth) {
+            self.sum += p.distance(*t);
+            self.n += 1;
+        }
+    }
+
+    pub fn mean(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            self.sum / self.n as f64
+        }
+    }
+}
+
+/// The paper's adaptation metrics (its Figure 7), each for the trained and the adapted output
+/// layer (`[trained, adapted]`), at every scored frame t with a correction:
+/// - ADE 1: the prediction made at t − τ, re-decoded, over its first τ steps (what the filter
+///   was corrected on);
+/// - ADE 2: the prediction made at t over its first τ steps (short term, after the lag);
+/// - ADE 3: the prediction made at t − τ over the whole horizon;
+/// - ADE 4: the prediction made at t over the whole horizon.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AdaptationAde {
+    pub ade: [[MeanError; 2]; 4],
+}
+
 /// Errors of the model with and without online adaptation on the same samples.
 #[derive(Debug, Clone, Default)]
 pub struct AdaptationScores {
     pub base: ErrorAccumulator,
     pub adapted: ErrorAccumulator,
+    pub paper: AdaptationAde,
     pub updates: u64,
     pub resets: u64,
+    /// When set, every scored window's adapted trajectory is kept in `trajectories` as
+    /// `(track id, frame, trajectory)` (for parity checks against hatnd).
+    pub keep_trajectories: bool,
+    pub trajectories: Vec<(u32, i64, Trajectory)>,
 }
 
-/// `hatn eval --adapt`: every vehicle of `rec` predicted at every frame in time order (each
-/// vehicle's filter sees only its own past), the first predicted step corrected by its MEKF
-/// one step later; the protocol's windows (`stride`, an assigned path, a full future) are
-/// scored with the adapted and the trained output layer alike. Vehicles are independent, so
-/// running them one after the other is the same as running all of them frame by frame.
+/// Cartesian positions of a remembered prediction re-decoded with `theta` (`None`: trained).
+fn redecode(
+    model: &LearnedModel,
+    map: &crate::map::Map,
+    (path, then, replay): (PathId, Frenet, &Replay),
+    theta: Option<&[f32]>,
+    s: &mut Scratch,
+) -> Trajectory {
+    let mut inc = [0.0; 2 * T_F];
+    s.set_context(&replay.context);
+    model
+        .edn
+        .decode_from_context(replay.prev, replay.goal_m, theta, s, &mut inc);
+    decode(&map.path(path).line, then, &inc)
+}
+
+/// The true positions of `track` after point `from`, as many as it has up to `T_F`.
+fn truth_after(track: &crate::data::Track, from: usize) -> Vec<DVec2> {
+    let end = (from + 1 + T_F).min(track.points.len());
+    let frame = track.points[from].frame;
+    track.points[from + 1..end]
+        .iter()
+        .enumerate()
+        .take_while(|(k, p)| p.frame == frame + *k as i64 + 1)
+        .map(|(_, p)| p.pos)
+        .collect()
+}
+
+/// `hatn eval --adapt`: every vehicle of `rec` predicted at every frame in time order with its
+/// own [`VehicleAdaptation`] (so adaptation only sees its past) through [`scene_modes`], the
+/// call hatnd makes; the protocol's windows (`stride`, an assigned path, a full future) are
+/// scored with the adapted and the trained output layer alike, and the paper's ADE 1–4 at the
+/// same windows. Vehicles are independent, so running them one after the other is the same as
+/// running all of them frame by frame.
+#[allow(clippy::too_many_arguments)]
 pub fn score_adaptation(
     routing: &mut Routing,
     assigned: &[Option<(PathId, Vec<Frenet>)>],
@@ -96,59 +170,80 @@ pub fn score_adaptation(
     let map = routing.map;
     let stride = stride.max(1) as i64;
     let base_layer = model.edn.output_parameters();
+    let tau = mekf.tau.clamp(1, super::adapt::MAX_TAU);
     let mut s = Scratch::default();
-    let mut intention = SgnOutput::default();
-    let (mut inc, mut inc_base) = ([0.0; 2 * T_F], [0.0; 2 * T_F]);
+    let mut routes = RouteInference::default();
+    let mut modes = ModeSet::default();
+    let mut state = VehicleAdaptation::new(&base_layer, mekf);
     for (ti, track) in rec.tracks.iter().enumerate() {
         let n = track.points.len();
         if n < T_H {
             continue;
         }
-        let mut filter = Mekf::new(&base_layer, mekf);
-        // (path, position then, predicted first step, the decoder's first-step features).
-        let mut pending: Option<(PathId, Frenet, [f32; 2], Vec<f32>)> = None;
+        state.reset();
+        state.filter.resets = 0;
+        state.filter.corrections = 0;
         for current in T_H - 1..n {
-            if let Some((path, then, y1, a1)) = pending.take() {
-                let line = &map.path(path).line;
-                let f = line.project_near(track.points[current].pos, then.s - 2.0, then.s + 8.0);
-                let e = [
-                    (f.s - (then.s + f64::from(y1[0]))) as f32,
-                    (f.d - (then.d + f64::from(y1[1]))) as f32,
-                ];
-                filter.update(&a1, e);
-            }
+            let point = &track.points[current];
+            let corrected = state
+                .observe(map, point.frame, point.pos)
+                .filter(|c| c.update == Update::Adapted);
             let w = Window { track: ti, current };
             let Some(scene) = build_scene(routing, w, scene_cfg) else {
                 continue;
             };
             let graph = SemanticGraph::from_scene(&scene, routing);
-            let Some((sgn, edn)) = model_inputs(routing, &scene, &graph) else {
+            let adapting = Adapting {
+                state: &mut state,
+                frame: point.frame,
+            };
+            let routing = &*routing;
+            if !scene_modes(
+                model,
+                routing,
+                &scene,
+                &graph,
+                &mut routes,
+                Some(adapting),
+                &mut s,
+                &mut modes,
+            ) {
+                continue;
+            }
+            let scored = point.frame.rem_euclid(stride) == 0
+                && assigned.get(ti).is_some_and(|a| a.is_some());
+            let Some(truth) = scored.then(|| future(track, w)).flatten() else {
                 continue;
             };
-            model.sgn.forward(&sgn, &mut s, &mut intention);
-            let goal = intention.goal_mean_m();
-            model.edn.encode(&edn, &mut s);
-            model
-                .edn
-                .decode_adapted(&edn, goal, Some(&filter.theta), &mut s, &mut inc);
-            let now = scene.route.frenet[current];
-            pending = Some((
-                scene.route.path,
-                now,
-                [inc[0], inc[1]],
-                s.first_features.clone(),
-            ));
-            let frame = track.points[current].frame;
-            let scored =
-                frame.rem_euclid(stride) == 0 && assigned.get(ti).is_some_and(|a| a.is_some());
-            if let (true, Some(truth)) = (scored, future(track, w)) {
-                let line = &map.path(scene.route.path).line;
-                model.edn.decode(&edn, goal, &mut s, &mut inc_base);
-                out.adapted.add(&decode(line, now, &inc), &truth);
-                out.base.add(&decode(line, now, &inc_base), &truth);
+            let Some(now) = state.replay_of(point.frame) else {
+                continue;
+            };
+            let base = redecode(model, map, now, None, &mut s);
+            let adapted = modes.modes()[0].trajectory;
+            out.adapted.add(&adapted, &truth);
+            out.base.add(&base, &truth);
+            if out.keep_trajectories {
+                out.trajectories.push((track.id, point.frame, adapted));
+            }
+            let paper = &mut out.paper.ade;
+            paper[1][0].add(&base[..tau], &truth[..tau]);
+            paper[1][1].add(&adapted[..tau], &truth[..tau]);
+            paper[3][0].add(&base, &truth);
+            paper[3][1].add(&adapted, &truth);
+            let theta = state.theta().to_vec();
+            if let Some(old) = corrected.and_then(|c| state.replay_of(c.frame)) {
+                let from = current - tau;
+                let past = truth_after(track, from);
+                let old_base = redecode(model, map, old, None, &mut s);
+                let old_adapted = redecode(model, map, old, Some(&theta), &mut s);
+                let k = tau.min(past.len());
+                paper[0][0].add(&old_base[..k], &past[..k]);
+                paper[0][1].add(&old_adapted[..k], &past[..k]);
+                paper[2][0].add(&old_base, &past);
+                paper[2][1].add(&old_adapted, &past);
             }
         }
-        out.updates += filter.updates;
-        out.resets += filter.resets;
+        out.updates += state.filter.corrections;
+        out.resets += state.filter.resets;
     }
 }

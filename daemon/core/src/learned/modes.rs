@@ -15,7 +15,8 @@
 use glam::DVec2;
 use hatn_types::{MAX_MODES, T_F, T_H};
 
-use super::features::{decode, edn_input};
+use super::adapt::VehicleAdaptation;
+use super::features::{EDN_IN, decode, edn_input};
 use super::model::LearnedModel;
 use super::net::{Increments, Scratch, SgnOutput};
 use crate::Trajectory;
@@ -85,16 +86,29 @@ struct Along<'a> {
     edn: &'a [f32],
 }
 
+/// One vehicle's online adaptation while its modes are built: every mode is decoded with its
+/// adapted output layer, and mode 0 is remembered (with the Jacobian of its first τ steps) for
+/// the correction τ frames later.
+pub struct Adapting<'a> {
+    pub state: &'a mut VehicleAdaptation,
+    /// This prediction's perception step (10 Hz frames).
+    pub frame: i64,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn decode_mode(
     model: &LearnedModel,
     map: &Map,
     along: Along<'_>,
     goal_m: f32,
     probability: f32,
+    theta: Option<&[f32]>,
     s: &mut Scratch,
 ) -> LearnedMode {
     let mut inc: Increments = [0.0; 2 * T_F];
-    model.edn.decode(along.edn, goal_m, s, &mut inc);
+    model
+        .edn
+        .decode_adapted(along.edn, goal_m, theta, s, &mut inc);
     LearnedMode {
         path: along.path,
         probability,
@@ -108,6 +122,7 @@ pub fn learned_modes(
     model: &LearnedModel,
     sgn_in: &super::features::SgnInput,
     x: &ModeInputs<'_>,
+    mut adapt: Option<Adapting<'_>>,
     s: &mut Scratch,
     out: &mut ModeSet,
 ) {
@@ -125,7 +140,29 @@ pub fn learned_modes(
         edn: x.edn,
     };
     model.edn.encode(x.edn, s);
-    out.modes[0] = decode_mode(model, x.map, primary, mean, p_primary, s);
+    out.modes[0] = match adapt.as_mut() {
+        Some(a) => {
+            let mut inc: Increments = [0.0; 2 * T_F];
+            let tau = a.state.tau();
+            let theta = Some(a.state.theta());
+            model
+                .edn
+                .decode_with_jacobian(x.edn, mean, theta, tau, s, &mut inc);
+            let last = (T_H - 1) * EDN_IN;
+            let prev = [x.edn[last], x.edn[last + 1]];
+            let (jac, ctx) = (&s.jacobian, s.context());
+            a.state
+                .record(a.frame, x.path, x.now, &inc, jac, ctx, prev, mean);
+            LearnedMode {
+                path: x.path,
+                probability: p_primary,
+                goal_m: mean,
+                trajectory: decode(&x.map.path(x.path).line, x.now, &inc),
+            }
+        }
+        None => decode_mode(model, x.map, primary, mean, p_primary, None, s),
+    };
+    let theta = adapt.as_ref().map(|a| a.state.theta());
     out.n = 1;
     if p_primary < 1.0 {
         for r in x.routes.iter().filter(|r| r.path != x.path) {
@@ -143,7 +180,8 @@ pub fn learned_modes(
                 now: frenet[T_H - 1],
                 edn: &edn,
             };
-            out.modes[out.n] = decode_mode(model, x.map, along, mean, r.probability as f32, s);
+            out.modes[out.n] =
+                decode_mode(model, x.map, along, mean, r.probability as f32, theta, s);
             out.n += 1;
         }
     }
@@ -169,7 +207,7 @@ pub fn learned_modes(
             }
             let p = p_primary * pi;
             out.modes[0].probability -= p;
-            out.modes[out.n] = decode_mode(model, x.map, primary, mu, p, s);
+            out.modes[out.n] = decode_mode(model, x.map, primary, mu, p, theta, s);
             out.n += 1;
         }
     }
@@ -183,13 +221,16 @@ pub fn learned_modes(
 
 /// The modes of one ego scene and its graph, from its inputs ([`super::features::model_inputs`])
 /// and the route candidates inferred from its past: the one call of `hatn eval --model` and of
-/// hatnd. `false` when the model cannot take the scene (fewer than T_H observations).
+/// hatnd, with or without online adaptation. `false` when the model cannot take the scene
+/// (fewer than T_H observations).
+#[allow(clippy::too_many_arguments)]
 pub fn scene_modes(
     model: &LearnedModel,
     routing: &Routing,
     scene: &EgoScene,
     graph: &SemanticGraph,
     routes: &mut RouteInference,
+    adapt: Option<Adapting<'_>>,
     s: &mut Scratch,
     out: &mut ModeSet,
 ) -> bool {
@@ -212,6 +253,6 @@ pub fn scene_modes(
         past: &track.points[now + 1 - T_H..=now],
         routes: plan.modes(),
     };
-    learned_modes(model, &sgn, &inputs, s, out);
+    learned_modes(model, &sgn, &inputs, adapt, s, out);
     true
 }

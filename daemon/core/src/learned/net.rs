@@ -473,8 +473,7 @@ impl Edn {
 
     /// [`Edn::decode`] with the output layer's parameters replaced by `output` (laid out as
     /// [`OutputLayer`]: the `[dense, 2]` weight row-major, then the bias), as online adaptation
-    /// tunes them. Leaves the first step's last hidden layer in `s.first_features` (what the
-    /// first output depends on linearly).
+    /// tunes them.
     pub fn decode_adapted(
         &self,
         history: &[f32],
@@ -483,18 +482,72 @@ impl Edn {
         s: &mut Scratch,
         out: &mut Increments,
     ) {
+        let last = (T_H - 1) * EDN_IN;
+        let prev = [history[last], history[last + 1]];
+        self.decode_steps(prev, goal_m, output, 0, s, out);
+    }
+
+    /// [`Edn::decode_adapted`] that also leaves in `s.jacobian` the exact Jacobian of the first
+    /// `tau` predicted positions (relative Frenet `(s, d)`, the running sums of the increments)
+    /// with respect to the output layer's parameters: `[2 tau, 2 dense + 2]` row-major, row
+    /// `2 (k - 1) + c` for coordinate `c` of step `k`. What the MEKF linearises.
+    pub fn decode_with_jacobian(
+        &self,
+        history: &[f32],
+        goal_m: f32,
+        output: Option<&[f32]>,
+        tau: usize,
+        s: &mut Scratch,
+        out: &mut Increments,
+    ) {
+        let last = (T_H - 1) * EDN_IN;
+        let prev = [history[last], history[last + 1]];
+        self.decode_steps(prev, goal_m, output, tau.clamp(1, T_F), s, out);
+    }
+
+    /// Decodes from the context in `s.context` and the current increment `prev`; with
+    /// `tau > 0`, differentiates the first `tau` steps (see [`Edn::decode_with_jacobian`]).
+    ///
+    /// The parameters θ reach step k's output directly (`out_k = Wᵀ a_k + b`) and through the
+    /// increments fed back to the decoder, so `∂h_k/∂θ = Σ_{j<k} (∂h_k/∂inc_j) (∂inc_j/∂θ)`:
+    /// only the `hidden × 2` sensitivities `∂h_k/∂inc_j` are carried forward (two GRU
+    /// tangents per earlier step), never a `hidden × n` matrix.
+    pub fn decode_from_context(
+        &self,
+        prev: [f32; 2],
+        goal_m: f32,
+        output: Option<&[f32]>,
+        s: &mut Scratch,
+        out: &mut Increments,
+    ) {
+        self.decode_steps(prev, goal_m, output, 0, s, out);
+    }
+
+    fn decode_steps(
+        &self,
+        mut prev: [f32; 2],
+        goal_m: f32,
+        output: Option<&[f32]>,
+        tau: usize,
+        s: &mut Scratch,
+        out: &mut Increments,
+    ) {
         s.state.clear();
         s.state.extend_from_slice(&s.context);
-        let last = (T_H - 1) * EDN_IN;
-        let mut prev = [history[last], history[last + 1]];
         let goal = if self.goal_input {
             goal_m / GOAL_SCALE
         } else {
             0.0
         };
         let dense = self.dense2.d_out;
+        let n_theta = 2 * dense + 2;
         s.y1.resize(self.dense1.d_out, 0.0);
         s.y2.resize(dense, 0.0);
+        if tau > 0 {
+            s.jac.prepare(tau, self.hidden, self.dense1.d_out, dense);
+            s.jacobian.clear();
+            s.jacobian.resize(2 * tau * n_theta, 0.0);
+        }
         for k in 0..T_F {
             let step = if self.time_input {
                 (k + 1) as f32 / T_F as f32
@@ -502,15 +555,15 @@ impl Edn {
                 0.0
             };
             let input = [prev[0], prev[1], goal, step];
+            if k < tau {
+                s.jac.h_prev.clear();
+                s.jac.h_prev.extend_from_slice(&s.state);
+            }
             self.decoder.run(&input, 1, 1, &mut s.state, &mut s.gru);
             self.dense1.forward(&s.state, 1, &mut s.y1);
             tanh_in_place(&mut s.y1);
             self.dense2.forward(&s.y1, 1, &mut s.y2);
             tanh_in_place(&mut s.y2);
-            if k == 0 {
-                s.first_features.clear();
-                s.first_features.extend_from_slice(&s.y2);
-            }
             let mut y = [0.0f32; 2];
             match output {
                 Some(theta) => {
@@ -522,12 +575,110 @@ impl Edn {
                 }
                 None => self.output.forward(&s.y2, 1, &mut y),
             }
+            if k < tau {
+                self.differentiate_step(k, output, s);
+            }
             prev = [
                 prev[0] + y[0] * RESIDUAL_SCALE,
                 prev[1] + y[1] * RESIDUAL_SCALE,
             ];
             out[2 * k] = prev[0];
             out[2 * k + 1] = prev[1];
+        }
+    }
+
+    /// Step `k` of the Jacobian (see [`Edn::decode_from_context`]), after its forward pass:
+    /// carries `∂h/∂inc_j` through this GRU step, then forms `∂inc_k/∂θ` and adds it to the
+    /// position rows.
+    fn differentiate_step(&self, k: usize, output: Option<&[f32]>, s: &mut Scratch) {
+        let hid = self.hidden;
+        let dense = self.dense2.d_out;
+        let n_theta = 2 * dense + 2;
+        let g3 = 3 * hid;
+        let j = &mut s.jac;
+        let (gx, gh) = (&s.gru.gx[..g3], &s.gru.gh[..g3]);
+        // Sensitivities of this step's state to the earlier increments: old ones through the
+        // hidden path, the newest (this step's input) through the input path.
+        for t in 0..k.saturating_sub(1) * 2 {
+            let tangent = &mut j.tangents[t * hid..(t + 1) * hid];
+            j.dgh.fill(0.0);
+            matmul_add(tangent, 1, hid, &self.decoder.wh, g3, &mut j.dgh);
+            gru_tangent(gx, gh, &j.h_prev, None, &j.dgh, tangent);
+        }
+        if k > 0 {
+            for c in 0..2 {
+                let t = (k - 1) * 2 + c;
+                let dgx = &self.decoder.wx[c * g3..(c + 1) * g3];
+                j.dgh.fill(0.0);
+                let tangent = &mut j.tangents[t * hid..(t + 1) * hid];
+                tangent.fill(0.0);
+                gru_tangent(gx, gh, &j.h_prev, Some(dgx), &j.dgh, tangent);
+            }
+        }
+        // V = Wᵀ ∂a/∂h (2 × hidden): the output's sensitivity to this step's state.
+        let (w_out, _) = self.output.parameters();
+        let w_out = output.map_or(w_out, |theta| &theta[..2 * dense]);
+        let (d1, _) = self.dense1.parameters();
+        let (d2, _) = self.dense2.parameters();
+        let n1 = self.dense1.d_out;
+        for c in 0..2 {
+            for i in 0..dense {
+                let a = s.y2[i];
+                j.g2[i] = w_out[2 * i + c] * (1.0 - a * a);
+            }
+            for p in 0..n1 {
+                let row = &d2[p * dense..(p + 1) * dense];
+                let acc: f32 = row.iter().zip(&j.g2).map(|(w, g)| w * g).sum();
+                j.g1[p] = acc * (1.0 - s.y1[p] * s.y1[p]);
+            }
+            for q in 0..hid {
+                let row = &d1[q * n1..(q + 1) * n1];
+                j.v[c * hid + q] = row.iter().zip(&j.g1).map(|(w, g)| w * g).sum();
+            }
+        }
+        // ∂inc_k/∂θ = ∂inc_{k-1}/∂θ + s (E(a_k) + Σ_j V ∂h_k/∂inc_j ∂inc_j/∂θ).
+        let scale = RESIDUAL_SCALE;
+        let (done, rest) = j.inc.split_at_mut(k * 2 * n_theta);
+        let now = &mut rest[..2 * n_theta];
+        if k > 0 {
+            now.copy_from_slice(&done[(k - 1) * 2 * n_theta..]);
+        } else {
+            now.fill(0.0);
+        }
+        for c in 0..2 {
+            let row = &mut now[c * n_theta..(c + 1) * n_theta];
+            for i in 0..dense {
+                row[2 * i + c] += scale * s.y2[i];
+            }
+            row[2 * dense + c] += scale;
+        }
+        for step in 0..k {
+            for c in 0..2 {
+                let v = &j.v[c * hid..(c + 1) * hid];
+                for c2 in 0..2 {
+                    let t = &j.tangents[(step * 2 + c2) * hid..(step * 2 + c2 + 1) * hid];
+                    let coef = scale * v.iter().zip(t).map(|(a, b)| a * b).sum::<f32>();
+                    if coef == 0.0 {
+                        continue;
+                    }
+                    let src = &done[(step * 2 + c2) * n_theta..(step * 2 + c2 + 1) * n_theta];
+                    for (o, x) in now[c * n_theta..(c + 1) * n_theta].iter_mut().zip(src) {
+                        *o += coef * x;
+                    }
+                }
+            }
+        }
+        // Position k = position k - 1 + increment k.
+        for r in 0..2 {
+            let dst = (2 * k + r) * n_theta;
+            for i in 0..n_theta {
+                let before = if k > 0 {
+                    s.jacobian[dst - 2 * n_theta + i]
+                } else {
+                    0.0
+                };
+                s.jacobian[dst + i] = before + now[r * n_theta + i];
+            }
         }
     }
 
@@ -561,10 +712,192 @@ pub struct Scratch {
     state: Vec<f32>,
     y1: Vec<f32>,
     y2: Vec<f32>,
-    /// The EDN's last hidden layer at the first decoding step (see [`Edn::decode_adapted`]).
-    pub first_features: Vec<f32>,
+    jac: JacobianScratch,
+    /// The Jacobian of [`Edn::decode_with_jacobian`]'s last call.
+    pub jacobian: Vec<f32>,
+}
+
+impl Scratch {
+    /// Sets the decoder context (as [`Edn::encode`] leaves it), for
+    /// [`Edn::decode_from_context`].
+    pub fn set_context(&mut self, context: &[f32]) {
+        self.context.clear();
+        self.context.extend_from_slice(context);
+    }
+
+    /// The context of the last [`Edn::encode`].
+    pub fn context(&self) -> &[f32] {
+        &self.context
+    }
+}
+
+/// Buffers of [`Edn::decode_with_jacobian`].
+#[derive(Debug, Clone, Default)]
+struct JacobianScratch {
+    /// The decoder state before this step.
+    h_prev: Vec<f32>,
+    /// `∂h/∂inc_j` for each earlier step j and coordinate: `[tau, 2, hidden]`.
+    tangents: Vec<f32>,
+    dgh: Vec<f32>,
+    g1: Vec<f32>,
+    g2: Vec<f32>,
+    /// `Wᵀ ∂a/∂h`, `[2, hidden]`.
+    v: Vec<f32>,
+    /// `∂inc_k/∂θ` per step, `[tau, 2, n]`.
+    inc: Vec<f32>,
+}
+
+impl JacobianScratch {
+    fn prepare(&mut self, tau: usize, hidden: usize, dense1: usize, dense: usize) {
+        let n_theta = 2 * dense + 2;
+        self.tangents.clear();
+        self.tangents.resize(2 * tau * hidden, 0.0);
+        self.dgh.resize(3 * hidden, 0.0);
+        self.g1.resize(dense1, 0.0);
+        self.g2.resize(dense, 0.0);
+        self.v.resize(2 * hidden, 0.0);
+        self.inc.clear();
+        self.inc.resize(2 * tau * n_theta, 0.0);
+    }
+}
+
+/// The tangent of one GRU step (burn's `reset_after` form, [`super::kernels::gru_update`]) at
+/// pre-activations `gx`, `gh` from state `h_prev`: given the tangents of the input part `dgx`
+/// (`None`: zero) and of the hidden part `dgh` (`dh_prev · U`), and `dh_prev` in `dh`,
+/// overwrites `dh` with the tangent of the new state.
+fn gru_tangent(
+    gx: &[f32],
+    gh: &[f32],
+    h_prev: &[f32],
+    dgx: Option<&[f32]>,
+    dgh: &[f32],
+    dh: &mut [f32],
+) {
+    use super::kernels::{sigmoid, tanh};
+    let n = h_prev.len();
+    for q in 0..n {
+        let z = sigmoid(gx[q] + gh[q]);
+        let r = sigmoid(gx[n + q] + gh[n + q]);
+        let c = tanh(gx[2 * n + q] + r * gh[2 * n + q]);
+        let x = |g: usize| dgx.map_or(0.0, |d| d[g * n + q]);
+        let dz = z * (1.0 - z) * (x(0) + dgh[q]);
+        let dr = r * (1.0 - r) * (x(1) + dgh[n + q]);
+        let dc = (1.0 - c * c) * (x(2) + dr * gh[2 * n + q] + r * dgh[2 * n + q]);
+        dh[q] = dz * (h_prev[q] - c) + (1.0 - z) * dc + z * dh[q];
+    }
 }
 
 /// The adapted parameters of the EDN's output layer: `W [dense, 2]` row-major, then `b [2]`;
 /// `2 dense + 2` values.
 pub type OutputLayer = [f32];
+
+/// A randomly initialised EDN and an input history, for tests of the decoder's derivatives.
+#[cfg(test)]
+pub(crate) fn random_edn(hidden: usize, dense: usize, seed: u64) -> (Edn, Vec<f32>) {
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.8
+    };
+    let mut w = WeightFile::default();
+    let mut add = |w: &mut WeightFile, name: String, shape: Vec<usize>| {
+        let len = shape.iter().product();
+        w.insert(name, shape, (0..len).map(|_| next()).collect());
+    };
+    for (net, d_in) in [("encoder", EDN_IN), ("decoder", DECODER_IN)] {
+        for gate in GATES {
+            let p = format!("edn.{net}.{gate}");
+            add(&mut w, format!("{p}.input.weight"), vec![d_in, hidden]);
+            add(&mut w, format!("{p}.input.bias"), vec![hidden]);
+            add(&mut w, format!("{p}.hidden.weight"), vec![hidden, hidden]);
+            add(&mut w, format!("{p}.hidden.bias"), vec![hidden]);
+        }
+    }
+    for (name, d_in, d_out) in [
+        ("dense1", hidden, dense),
+        ("dense2", dense, dense),
+        ("output", dense, 2),
+    ] {
+        add(&mut w, format!("edn.{name}.weight"), vec![d_in, d_out]);
+        add(&mut w, format!("edn.{name}.bias"), vec![d_out]);
+    }
+    let edn = Edn::load(
+        &mut w,
+        hidden,
+        dense,
+        super::config::IntentionSignal::GoalTime,
+    )
+    .expect("a complete random EDN");
+    // A vehicle at about 8 m/s: increments of 0.8 m along the path, small lateral ones.
+    let history = (0..T_H * EDN_IN)
+        .map(|i| match i % EDN_IN {
+            0 => 0.8,
+            1 => 0.01 * (i as f32).sin(),
+            _ => 0.3 * (i as f32 * 0.7).cos(),
+        })
+        .collect();
+    (edn, history)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Relative positions (running sums of the increments) of the first `tau` steps.
+    fn positions(inc: &Increments, tau: usize) -> Vec<f32> {
+        let (mut s, mut d) = (0.0, 0.0);
+        let mut out = Vec::new();
+        for k in 0..tau {
+            s += inc[2 * k];
+            d += inc[2 * k + 1];
+            out.extend([s, d]);
+        }
+        out
+    }
+
+    #[test]
+    fn the_first_steps_jacobian_matches_finite_differences() {
+        let (edn, history) = random_edn(8, 6, 3);
+        let mut theta = edn.output_parameters();
+        // Away from the trained point, so the feedback through the decoder is exercised.
+        theta
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, t)| *t += 0.3 * (i as f32).sin());
+        let n = theta.len();
+        let mut s = Scratch::default();
+        let mut inc = [0.0; 2 * T_F];
+        for tau in [1, 2, 4] {
+            edn.encode(&history, &mut s);
+            edn.decode_with_jacobian(&history, 12.0, Some(&theta), tau, &mut s, &mut inc);
+            let jac = s.jacobian.clone();
+            assert_eq!(jac.len(), 2 * tau * n);
+            let mut worst = 0.0f32;
+            for i in 0..n {
+                let eps = 1e-2;
+                let mut plus = theta.clone();
+                plus[i] += eps;
+                let mut minus = theta.clone();
+                minus[i] -= eps;
+                edn.decode_adapted(&history, 12.0, Some(&plus), &mut s, &mut inc);
+                let p = positions(&inc, tau);
+                edn.decode_adapted(&history, 12.0, Some(&minus), &mut s, &mut inc);
+                let m = positions(&inc, tau);
+                for r in 0..2 * tau {
+                    let numeric = (p[r] - m[r]) / (2.0 * eps);
+                    worst = worst.max((numeric - jac[r * n + i]).abs());
+                }
+            }
+            assert!(worst < 1e-3, "tau {tau}: worst Jacobian error {worst}");
+        }
+        // The increments are those of the plain decode.
+        let mut plain = [0.0; 2 * T_F];
+        edn.decode_adapted(&history, 12.0, Some(&theta), &mut s, &mut plain);
+        edn.decode_with_jacobian(&history, 12.0, Some(&theta), 3, &mut s, &mut inc);
+        assert_eq!(plain, inc);
+    }
+}

@@ -31,21 +31,12 @@ pub struct EvalArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// With --model: also replay every vehicle in time order with online adaptation of its EDN
-    /// output layer (MEKF, τ = 1) and score the adapted model beside the trained one.
+    /// output layer (MEKF over the last τ steps) and score the adapted model beside the
+    /// trained one (`hatn_adapted`), with the paper's ADE 1–4.
     #[arg(long, requires = "model")]
     pub adapt: bool,
-    /// MEKF initial covariance P0 = p0 · I.
-    #[arg(long, default_value_t = MekfConfig::default().p0)]
-    pub mekf_p0: f32,
-    /// MEKF forgetting factor λ.
-    #[arg(long, default_value_t = MekfConfig::default().lambda)]
-    pub mekf_lambda: f32,
-    /// MEKF measurement noise R = σ_r · I.
-    #[arg(long, default_value_t = MekfConfig::default().sigma_r)]
-    pub mekf_sigma_r: f32,
-    /// MEKF process noise Q = σ_q · I.
-    #[arg(long, default_value_t = MekfConfig::default().sigma_q)]
-    pub mekf_sigma_q: f32,
+    #[command(flatten)]
+    pub mekf: crate::cli::MekfArgs,
     /// One sample every this many frames.
     #[arg(long, default_value_t = 10)]
     pub stride: usize,
@@ -108,12 +99,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     };
     let mut acc = EvalAccumulator::with_methods(ridge.is_some(), model.is_some());
     let mut adaptation = AdaptationScores::default();
-    let mekf = MekfConfig {
-        p0: args.mekf_p0,
-        lambda: args.mekf_lambda,
-        sigma_r: args.mekf_sigma_r,
-        sigma_q: args.mekf_sigma_q,
-    };
+    let mekf = args.mekf.config()?;
     for rec in &recordings {
         let assigned = assign_recording(&map, rec);
         let mut routing = match args.route {
@@ -164,16 +150,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         )
         .with_context(|| format!("writing {}", png.display()))?;
     }
-    let adapt_json = args.adapt.then(|| {
-        serde_json::json!({
-            "samples": adaptation.base.samples(),
-            "hatn": adaptation.base.summary(),
-            "hatn_adapted": adaptation.adapted.summary(),
-            "updates": adaptation.updates,
-            "resets": adaptation.resets,
-            "mekf": {"p0": mekf.p0, "lambda": mekf.lambda, "sigma_r": mekf.sigma_r, "sigma_q": mekf.sigma_q},
-        })
-    });
+    let adapt_json = args.adapt.then(|| adaptation_json(&adaptation, &mekf));
     if args.json {
         let mut v = report.json();
         if let (Some(a), Some(obj)) = (adapt_json, v.as_object_mut()) {
@@ -183,24 +160,74 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     } else {
         print!("{}", report.table());
         if args.adapt {
-            let (b, a) = (adaptation.base.summary(), adaptation.adapted.summary());
-            println!(
-                "adaptation (MEKF, tau 1; p0 {}, lambda {}, sigma_r {}, sigma_q {}) on {} samples: ADE 0.3 s {:.4} -> {:.4}, ADE 3 s {:.4} -> {:.4}, FDE 3 s {:.4} -> {:.4}; {} updates, {} resets",
-                mekf.p0,
-                mekf.lambda,
-                mekf.sigma_r,
-                mekf.sigma_q,
-                adaptation.base.samples(),
-                b.ade_0_3s,
-                a.ade_0_3s,
-                b.ade_3s,
-                a.ade_3s,
-                b.fde_3s,
-                a.fde_3s,
-                adaptation.updates,
-                adaptation.resets
-            );
+            print!("{}", adaptation_table(&adaptation, &mekf));
         }
     }
     Ok(())
+}
+
+const PAPER_ADE: [&str; 4] = [
+    "ADE 1 (past tau steps, re-predicted)",
+    "ADE 2 (next tau steps)",
+    "ADE 3 (past horizon, re-predicted)",
+    "ADE 4 (next horizon)",
+];
+
+pub fn adaptation_json(a: &AdaptationScores, mekf: &MekfConfig) -> serde_json::Value {
+    let paper: serde_json::Map<String, serde_json::Value> = a
+        .paper
+        .ade
+        .iter()
+        .enumerate()
+        .map(|(i, [base, adapted])| {
+            (
+                format!("ade{}", i + 1),
+                serde_json::json!({"hatn": base.mean(), "hatn_adapted": adapted.mean()}),
+            )
+        })
+        .collect();
+    serde_json::json!({
+        "samples": a.base.samples(),
+        "hatn": a.base.summary(),
+        "hatn_adapted": a.adapted.summary(),
+        "paper": paper,
+        "updates": a.updates,
+        "resets": a.resets,
+        "mekf": mekf,
+    })
+}
+
+fn change(before: f64, after: f64) -> String {
+    format!("{:+.1} %", 100.0 * (after - before) / before)
+}
+
+pub fn adaptation_table(a: &AdaptationScores, mekf: &MekfConfig) -> String {
+    let (b, x) = (a.base.summary(), a.adapted.summary());
+    let mut out = format!(
+        "\nonline adaptation (MEKF, tau {}, p0 {}, lambda {}, sigma_r {}, sigma_q {}) on {} samples, {} corrections, {} resets\n",
+        mekf.tau,
+        mekf.p0,
+        mekf.lambda,
+        mekf.sigma_r,
+        mekf.sigma_q,
+        a.base.samples(),
+        a.updates,
+        a.resets
+    );
+    out += &format!(
+        "  {:<38} {:>9} {:>13} {:>9}\n",
+        "metric (m)", "hatn", "hatn_adapted", "change"
+    );
+    for (name, p, q) in [
+        ("ADE 0.3 s", b.ade_0_3s, x.ade_0_3s),
+        ("ADE 3 s", b.ade_3s, x.ade_3s),
+        ("FDE 3 s", b.fde_3s, x.fde_3s),
+    ] {
+        out += &format!("  {name:<38} {p:>9.4} {q:>13.4} {:>9}\n", change(p, q));
+    }
+    for (name, [p, q]) in PAPER_ADE.iter().zip(&a.paper.ade) {
+        let (p, q) = (p.mean(), q.mean());
+        out += &format!("  {name:<38} {p:>9.4} {q:>13.4} {:>9}\n", change(p, q));
+    }
+    out
 }

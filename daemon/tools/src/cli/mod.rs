@@ -1,6 +1,7 @@
 //! The `hatn` command line: one file per subcommand, each owning its argument struct.
 
 use clap::{Parser, Subcommand};
+use hatn_core::learned::adapt::MekfConfig;
 
 pub mod demo;
 pub mod eval;
@@ -53,5 +54,40 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Train(a) => train::run(a),
         Command::Demo(a) => demo::run(a),
+    }
+}
+
+/// The online adaptation settings of `hatn eval --adapt` and `hatn replay --adapt` (hatnd's
+/// `--mekf-*` settings, with the same defaults).
+#[derive(Debug, Clone, clap::Args)]
+pub struct MekfArgs {
+    /// MEKF initial covariance P0 = p0 · I.
+    #[arg(long, default_value_t = MekfConfig::default().p0)]
+    pub mekf_p0: f32,
+    /// MEKF forgetting factor λ.
+    #[arg(long, default_value_t = MekfConfig::default().lambda)]
+    pub mekf_lambda: f32,
+    /// MEKF measurement noise R = σ_r · I.
+    #[arg(long, default_value_t = MekfConfig::default().sigma_r)]
+    pub mekf_sigma_r: f32,
+    /// MEKF process noise Q = σ_q · I.
+    #[arg(long, default_value_t = MekfConfig::default().sigma_q)]
+    pub mekf_sigma_q: f32,
+    /// Steps τ of each MEKF correction (1 to 10).
+    #[arg(long, alias = "tau", default_value_t = MekfConfig::default().tau)]
+    pub mekf_tau: usize,
+}
+
+impl MekfArgs {
+    pub fn config(&self) -> anyhow::Result<MekfConfig> {
+        let c = MekfConfig {
+            p0: self.mekf_p0,
+            lambda: self.mekf_lambda,
+            sigma_r: self.mekf_sigma_r,
+            sigma_q: self.mekf_sigma_q,
+            tau: self.mekf_tau,
+        };
+        c.validate()?;
+        Ok(c)
     }
 }

@@ -26,7 +26,9 @@ use hatn_core::eval::{
     evaluate_recording_with, future,
 };
 use hatn_core::learned::LearnedModel;
+use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::learned::eval::ModelColumn;
+use hatn_core::learned::eval::{AdaptationScores, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::Routing;
 use hatn_core::scene::motion::velocity;
@@ -44,6 +46,12 @@ pub struct ReplayArgs {
     /// --route inferred` on the same samples), so the two can be compared.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// With --model: hatnd adapts online (`hatnd --adapt` with these `--mekf-*` settings), so
+    /// score `hatn eval --adapt --route inferred`'s `hatn_adapted` offline beside it.
+    #[arg(long, requires = "model")]
+    pub adapt: bool,
+    #[command(flatten)]
+    pub mekf: crate::cli::MekfArgs,
     /// Frames per second to publish (10 is real time), or `max` to go as fast as hatnd answers.
     #[arg(long, default_value = "10")]
     pub rate: Rate,
@@ -142,6 +150,8 @@ pub struct ReplayReport {
     pub offline_path_cv: Option<ErrorSummary>,
     /// With `--model`, `hatn eval --route inferred`'s "hatn" on the same samples.
     pub offline_hatn: Option<ErrorSummary>,
+    /// With `--adapt`, `hatn eval --adapt --route inferred`'s "hatn_adapted" on the same samples.
+    pub offline_hatn_adapted: Option<ErrorSummary>,
     /// Round trip as the client sees it: publish to the answering frame in hand.
     pub latency: Percentiles,
     /// hatnd's own time from receiving a snapshot to publishing its frame.
@@ -217,6 +227,7 @@ pub fn replay(
         offline_cv: None,
         offline_path_cv: None,
         offline_hatn: None,
+        offline_hatn_adapted: None,
         latency: Percentiles::default(),
         daemon_compute: Percentiles::default(),
         wall_s: 0.0,
@@ -452,6 +463,9 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
         out += &row("offline path_cv", r.offline_path_cv.as_ref());
         out += "\n";
     }
+    if r.offline_hatn_adapted.is_some() {
+        out += &row("offline hatn_adapted", r.offline_hatn_adapted.as_ref());
+    }
     if r.offline_hatn.is_some() {
         out += &row("offline hatn", r.offline_hatn.as_ref());
         out += "\n";
@@ -504,6 +518,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     )?;
     if let Some(model) = &model {
         report.offline_hatn = Some(offline_hatn(&map, &recs, model)?);
+        if args.adapt {
+            let mekf = args.mekf.config()?;
+            report.offline_hatn_adapted = Some(offline_hatn_adapted(&map, &recs, model, mekf)?);
+        }
     }
     if args.json {
         println!(
@@ -550,6 +568,32 @@ pub fn offline_hatn(
         .as_ref()
         .map(|e| e.summary())
         .context("no hatn samples")
+}
+
+/// `hatn eval --adapt --route inferred`'s "hatn_adapted" on `recs`: what hatnd adapting with
+/// `mekf` should have served.
+pub fn offline_hatn_adapted(
+    map: &Map,
+    recs: &[Recording],
+    model: &LearnedModel,
+    mekf: MekfConfig,
+) -> anyhow::Result<ErrorSummary> {
+    let mut scores = AdaptationScores::default();
+    for rec in recs {
+        let assigned = assign_recording(map, rec);
+        let mut routing = Routing::inferred(map, rec);
+        score_adaptation(
+            &mut routing,
+            &assigned,
+            model,
+            &EvalConfig::default().scene,
+            mekf,
+            DEFAULT_STRIDE,
+            &mut scores,
+        );
+    }
+    anyhow::ensure!(scores.adapted.samples() > 0, "no hatn_adapted samples");
+    Ok(scores.adapted.summary())
 }
 
 #[cfg(test)]

@@ -53,6 +53,9 @@ pub struct TrainArgs {
     /// Ablation: the SGN encodes only the current step of each node, not the T_H past steps.
     #[arg(long)]
     pub no_temporal: bool,
+    /// Extra loss weight of the near horizon (`edn.near_weight`: step k weighs 1 + W/k).
+    #[arg(long, value_name = "W")]
+    pub near_weight: Option<f64>,
     /// CPU backend.
     #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
     pub backend: CpuBackend,
@@ -150,6 +153,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     if args.no_temporal {
         config.sgn.temporal = false;
+    }
+    if let Some(w) = args.near_weight {
+        config.edn.near_weight = w;
     }
     config.validate()?;
 
