@@ -136,3 +136,115 @@ fn path_cv_ticks_allocate_nothing_after_warm_up() {
         );
     }
 }
+
+/// The model's per-vehicle loop with online adaptation (SGN, EDN encode, decode with the
+/// Jacobian of the first τ steps, the MEKF correction, the memory of the last τ predictions)
+/// allocates nothing once its buffers are sized, over a whole simulated track.
+#[test]
+fn the_adapted_model_loop_allocates_nothing_after_warm_up() {
+    use hatn::sim::{SceneKind, SimConfig, simulate};
+    use hatn_core::learned::LearnedModel;
+    use hatn_core::learned::adapt::{MekfConfig, VehicleAdaptation};
+    use hatn_core::learned::features::model_inputs;
+    use hatn_core::learned::net::{Increments, Scratch, SgnOutput};
+    use hatn_core::map::Map;
+    use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
+    use hatn_types::{T_F, T_H};
+
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tools/models/sim-intersection");
+    let model = LearnedModel::load(&dir).unwrap();
+    let sim = simulate(&SimConfig {
+        scene: SceneKind::Intersection,
+        seed: 23,
+        duration_s: 20.0,
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let map = Map::from_osm_str(&sim.scene_name, &sim.osm).unwrap();
+    let rec = &sim.recording;
+    let (ti, track) = rec
+        .tracks
+        .iter()
+        .enumerate()
+        .max_by_key(|(_, t)| t.points.len())
+        .unwrap();
+    assert!(track.points.len() > 60, "a long track");
+    // Scenes and model inputs are built outside the counted loop (they allocate today).
+    let mut routing = Routing::inferred(&map, rec);
+    let mut inputs = Vec::new();
+    for current in T_H - 1..track.points.len() {
+        let w = hatn_core::data::Window { track: ti, current };
+        let Some(scene) = build_scene(&mut routing, w, &SceneConfig::default()) else {
+            continue;
+        };
+        let graph = SemanticGraph::from_scene(&scene, &routing);
+        if let Some((sgn, edn)) = model_inputs(&routing, &scene, &graph) {
+            let p = &track.points[current];
+            inputs.push((
+                p.frame,
+                p.pos,
+                scene.route.path,
+                scene.route.frenet[current],
+                sgn,
+                edn,
+            ));
+        }
+    }
+    assert!(inputs.len() > 40, "{} model inputs", inputs.len());
+    let mekf = MekfConfig {
+        tau: 3,
+        sigma_r: 1e-3,
+        ..MekfConfig::default()
+    };
+    let mut state = VehicleAdaptation::new(&model.edn.output_parameters(), mekf);
+    let mut s = Scratch::default();
+    let mut intention = SgnOutput::default();
+    let mut inc: Increments = [0.0; 2 * T_F];
+    let mut step = |i: usize, state: &mut VehicleAdaptation| {
+        let (frame, pos, path, now, sgn, edn) = &inputs[i];
+        state.observe(&map, *frame, *pos);
+        model.sgn.forward(sgn, &mut s, &mut intention);
+        let goal = intention.goal_mean_m();
+        model.edn.encode(edn, &mut s);
+        let theta = Some(state.theta());
+        model
+            .edn
+            .decode_with_jacobian(edn, goal, theta, T_F, 3, &mut s, &mut inc);
+        let last = (T_H - 1) * hatn_core::learned::features::EDN_IN;
+        let prev = [edn[last], edn[last + 1]];
+        state.record(
+            *frame,
+            *path,
+            *now,
+            &inc,
+            &s.jacobian,
+            s.context(),
+            prev,
+            goal,
+        );
+    };
+    // Warm-up: one pass sizes every buffer for the largest graph of the scene; then the same
+    // vehicle again from a reset state (as a slot reused by a new vehicle).
+    for i in 0..inputs.len() {
+        step(i, &mut state);
+    }
+    state.reset();
+    let n = allocations_during(|| {
+        for i in 0..inputs.len() {
+            step(i, &mut state);
+        }
+    });
+    assert!(
+        state.filter.updates > 20,
+        "{} corrections",
+        state.filter.updates
+    );
+    assert_eq!(
+        n,
+        0,
+        "{n} allocations in {} steady-state steps",
+        inputs.len()
+    );
+}

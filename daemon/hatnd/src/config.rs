@@ -52,6 +52,10 @@ pub struct Settings {
     /// Steps τ of each MEKF correction, 1 to 10 [default: 1]
     #[arg(long)]
     pub mekf_tau: Option<usize>,
+    /// Decoding steps that use the adapted layer, tau to 30 (the trained layer decodes the
+    /// rest) [default: 30]
+    #[arg(long)]
+    pub mekf_horizon: Option<usize>,
     /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)
     /// [default: 100]
     #[arg(long)]
@@ -156,6 +160,7 @@ impl Settings {
             mekf_sigma_r: self.mekf_sigma_r.or(lower.mekf_sigma_r),
             mekf_sigma_q: self.mekf_sigma_q.or(lower.mekf_sigma_q),
             mekf_tau: self.mekf_tau.or(lower.mekf_tau),
+            mekf_horizon: self.mekf_horizon.or(lower.mekf_horizon),
             heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
             poll_ms: self.poll_ms.or(lower.poll_ms),
             cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
@@ -204,6 +209,7 @@ impl ServiceConfig {
             sigma_r: s.mekf_sigma_r.unwrap_or(m.sigma_r),
             sigma_q: s.mekf_sigma_q.unwrap_or(m.sigma_q),
             tau: s.mekf_tau.unwrap_or(m.tau),
+            horizon: s.mekf_horizon.unwrap_or(m.horizon),
         };
         let adapt = s.adapt.unwrap_or(false);
         anyhow::ensure!(

@@ -240,14 +240,15 @@ impl Predictor for HatnPredictor {
             return;
         };
         let cv = &self.fallback.cv;
+        let calibrated = self.model.calibration.as_ref().map(|c| &c.sigma_m);
         for (mode, m) in out.modes.iter_mut().zip(set.modes()) {
             mode.probability = m.probability;
             mode.route_id = m.path;
             for (k, p) in m.trajectory.iter().enumerate() {
                 let t = (k + 1) as f32 * DT_S;
                 mode.points[k] = [p.x as f32, p.y as f32];
-                // Uncalibrated until online adaptation supplies a filter covariance.
-                mode.sigma[k] = cv.sigma0_m + cv.sigma_per_s * t;
+                // The model's calibrated radius; without a calibration, the CV band.
+                mode.sigma[k] = calibrated.map_or(cv.sigma0_m + cv.sigma_per_s * t, |c| c[k]);
             }
         }
         out.num_modes = set.n as u32;

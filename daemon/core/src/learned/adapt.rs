@@ -19,6 +19,7 @@
 //! observations: the one state `hatn eval --adapt` and hatnd keep per vehicle.
 
 use glam::DVec2;
+use hatn_types::T_F;
 use serde::{Deserialize, Serialize};
 
 use super::net::Increments;
@@ -46,6 +47,11 @@ pub struct MekfConfig {
     pub sigma_q: f32,
     /// Steps τ of each correction (1 to [`MAX_TAU`]).
     pub tau: usize,
+    /// Decoding steps that use the adapted layer (τ to T_F); the trained layer decodes the
+    /// rest. The layer is corrected on τ-step errors, and a correction of the decoder's
+    /// residual acts like an acceleration, so its error grows with the square of the horizon:
+    /// this keeps it to the near future it was fitted for.
+    pub horizon: usize,
 }
 
 impl Default for MekfConfig {
@@ -60,6 +66,7 @@ impl Default for MekfConfig {
             sigma_r: 1e-2,
             sigma_q: 0.0,
             tau: 1,
+            horizon: T_F,
         }
     }
 }
@@ -90,6 +97,12 @@ impl MekfConfig {
             (1..=MAX_TAU).contains(&self.tau),
             "mekf tau must be 1 to {MAX_TAU}, got {}",
             self.tau
+        );
+        anyhow::ensure!(
+            (self.tau..=T_F).contains(&self.horizon),
+            "mekf horizon must be tau ({}) to {T_F}, got {}",
+            self.tau,
+            self.horizon
         );
         Ok(())
     }
@@ -381,6 +394,11 @@ impl VehicleAdaptation {
         self.tau
     }
 
+    /// Decoding steps that use the adapted layer ([`MekfConfig::horizon`]).
+    pub fn horizon(&self) -> usize {
+        self.filter.cfg.horizon
+    }
+
     /// Back to the trained layer, forgetting every prediction and observation.
     pub fn reset(&mut self) {
         self.filter.reset();
@@ -518,6 +536,7 @@ mod tests {
             sigma_r: 1e-3,
             sigma_q: 0.0,
             tau: 1,
+            horizon: T_F,
         };
         let mut f = Mekf::new(&start, cfg);
         let y = |theta: &[f32], a: &[f32]| -> [f32; 2] {
@@ -569,6 +588,7 @@ mod tests {
             sigma_r: 1e-4,
             sigma_q: 0.0,
             tau: 3,
+            horizon: T_F,
         };
         let mut f = Mekf::new(&start, cfg);
         let mut s = Scratch::default();
@@ -576,7 +596,7 @@ mod tests {
         let first_positions =
             |theta: &[f32], hist: &[f32], s: &mut Scratch, out: &mut [f32; 2 * T_F]| {
                 edn.encode(hist, s);
-                edn.decode_with_jacobian(hist, 10.0, Some(theta), 3, s, out);
+                edn.decode_with_jacobian(hist, 10.0, Some(theta), T_F, 3, s, out);
                 let (mut a, mut b) = (0.0, 0.0);
                 let mut pos = [0.0f32; 6];
                 for k in 0..3 {

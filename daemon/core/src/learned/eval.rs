@@ -120,6 +120,14 @@ pub struct AdaptationScores {
     /// `(track id, frame, trajectory)` (for parity checks against hatnd).
     pub keep_trajectories: bool,
     pub trajectories: Vec<(u32, i64, Trajectory)>,
+    /// Per scored window, the displacement (m) per step of the trained and adapted mode 0
+    /// (what `--calibrate` fits and coverage is measured on).
+    pub base_errors: Vec<[f32; T_F]>,
+    pub adapted_errors: Vec<[f32; T_F]>,
+}
+
+fn displacements(predicted: &Trajectory, truth: &Trajectory) -> [f32; T_F] {
+    std::array::from_fn(|k| predicted[k].distance(truth[k]) as f32)
 }
 
 /// Cartesian positions of a remembered prediction re-decoded with `theta` (`None`: trained).
@@ -127,14 +135,15 @@ fn redecode(
     model: &LearnedModel,
     map: &crate::map::Map,
     (path, then, replay): (PathId, Frenet, &Replay),
-    theta: Option<&[f32]>,
+    theta: Option<(&[f32], usize)>,
     s: &mut Scratch,
 ) -> Trajectory {
     let mut inc = [0.0; 2 * T_F];
     s.set_context(&replay.context);
+    let (theta, steps) = theta.map_or((None, 0), |(t, n)| (Some(t), n));
     model
         .edn
-        .decode_from_context(replay.prev, replay.goal_m, theta, s, &mut inc);
+        .decode_from_context(replay.prev, replay.goal_m, theta, steps, s, &mut inc);
     decode(&map.path(path).line, then, &inc)
 }
 
@@ -222,6 +231,8 @@ pub fn score_adaptation(
             let adapted = modes.modes()[0].trajectory;
             out.adapted.add(&adapted, &truth);
             out.base.add(&base, &truth);
+            out.base_errors.push(displacements(&base, &truth));
+            out.adapted_errors.push(displacements(&adapted, &truth));
             if out.keep_trajectories {
                 out.trajectories.push((track.id, point.frame, adapted));
             }
@@ -235,7 +246,7 @@ pub fn score_adaptation(
                 let from = current - tau;
                 let past = truth_after(track, from);
                 let old_base = redecode(model, map, old, None, &mut s);
-                let old_adapted = redecode(model, map, old, Some(&theta), &mut s);
+                let old_adapted = redecode(model, map, old, Some((&theta, mekf.horizon)), &mut s);
                 let k = tau.min(past.len());
                 paper[0][0].add(&old_base[..k], &past[..k]);
                 paper[0][1].add(&old_adapted[..k], &past[..k]);

@@ -84,7 +84,27 @@ multiversion!(
 
 #[inline(always)]
 fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
-    for r in 0..rows {
+    // Four rows at a time share each load of W (the SGN runs a row per node and step).
+    let mut r = 0;
+    while r + 4 <= rows {
+        let xs = &x[r * d_in..(r + 4) * d_in];
+        let ys = &mut y[r * d_out..(r + 4) * d_out];
+        let mut o = 0;
+        while o + 16 <= d_out {
+            block4::<16>(xs, d_in, w, d_out, o, ys);
+            o += 16;
+        }
+        while o + 8 <= d_out {
+            block4::<8>(xs, d_in, w, d_out, o, ys);
+            o += 8;
+        }
+        while o < d_out {
+            block4::<1>(xs, d_in, w, d_out, o, ys);
+            o += 1;
+        }
+        r += 4;
+    }
+    for r in r..rows {
         let xr = &x[r * d_in..(r + 1) * d_in];
         let yr = &mut y[r * d_out..(r + 1) * d_out];
         // Output columns in register-sized blocks accumulated over the whole input, so each
@@ -102,6 +122,38 @@ fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: 
             block::<1>(xr, w, d_out, o, yr);
             o += 1;
         }
+    }
+}
+
+/// Columns `o .. o + B` of four consecutive rows' products.
+#[inline(always)]
+fn block4<const B: usize>(
+    xs: &[f32],
+    d_in: usize,
+    w: &[f32],
+    d_out: usize,
+    o: usize,
+    ys: &mut [f32],
+) {
+    let mut acc = [[0.0f32; B]; 4];
+    for (q, a) in acc.iter_mut().enumerate() {
+        a.copy_from_slice(&ys[q * d_out + o..q * d_out + o + B]);
+    }
+    for i in 0..d_in {
+        let a = [xs[i], xs[d_in + i], xs[2 * d_in + i], xs[3 * d_in + i]];
+        // Padding and unobserved inputs are exactly zero: skipping them is exact.
+        if a == [0.0; 4] {
+            continue;
+        }
+        let wr = &w[i * d_out + o..i * d_out + o + B];
+        for (acc, a) in acc.iter_mut().zip(a) {
+            for k in 0..B {
+                acc[k] += a * wr[k];
+            }
+        }
+    }
+    for (q, a) in acc.iter().enumerate() {
+        ys[q * d_out + o..q * d_out + o + B].copy_from_slice(a);
     }
 }
 
@@ -176,6 +228,29 @@ mod tests {
         matmul_body(&x, 3, 7, &w, 13, &mut b);
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-5);
+        }
+        // Row blocks of four, column blocks of 16 and 8 and the tails, against the definition.
+        let (rows, d_in, d_out) = (9, 11, 41);
+        let x: Vec<f32> = (0..rows * d_in)
+            .map(|i| {
+                if i % 5 == 0 {
+                    0.0
+                } else {
+                    (i as f32 * 0.37).sin()
+                }
+            })
+            .collect();
+        let w: Vec<f32> = (0..d_in * d_out).map(|i| (i as f32 * 0.11).cos()).collect();
+        let mut y = vec![0.25f32; rows * d_out];
+        matmul_add(&x, rows, d_in, &w, d_out, &mut y);
+        for r in 0..rows {
+            for o in 0..d_out {
+                let want: f32 = 0.25
+                    + (0..d_in)
+                        .map(|i| x[r * d_in + i] * w[i * d_out + o])
+                        .sum::<f32>();
+                assert!((y[r * d_out + o] - want).abs() < 1e-4, "row {r} column {o}");
+            }
         }
         let (mut h1, mut h2) = (vec![0.1f32; 7], vec![0.1f32; 7]);
         gru_update(&x, &x[..21], &mut h1);

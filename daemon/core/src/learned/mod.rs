@@ -4,6 +4,7 @@
 //! networks these are held to, live in `hatn-model`.
 
 pub mod adapt;
+pub mod calibration;
 pub mod config;
 pub mod eval;
 pub mod features;

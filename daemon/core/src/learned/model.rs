@@ -1,10 +1,12 @@
 //! A model directory as served: `config.json` and `weights.bin` (written by `hatn train`),
-//! evaluated by the plain-f32 networks of [`super::net`].
+//! evaluated by the plain-f32 networks of [`super::net`], and `calibration.json` (written by
+//! `hatn eval --calibrate`) when it has one.
 
 use std::path::Path;
 
 use anyhow::Context as _;
 
+use super::calibration::Calibration;
 use super::config::HatnConfig;
 use super::features::SgnInput;
 use super::net::{Edn, Increments, Scratch, Sgn, SgnOutput, SgnSizes};
@@ -19,6 +21,8 @@ pub struct LearnedModel {
     pub config: HatnConfig,
     pub sgn: Sgn,
     pub edn: Edn,
+    /// The served per-step uncertainty, when the directory has been calibrated.
+    pub calibration: Option<Calibration>,
 }
 
 impl LearnedModel {
@@ -28,8 +32,10 @@ impl LearnedModel {
         let config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
         let path = dir.join(WEIGHTS_FILE);
         let weights = WeightFile::load(&path)?;
-        Self::from_weights(config, weights)
-            .with_context(|| format!("{} does not match {CONFIG_FILE}", path.display()))
+        let mut model = Self::from_weights(config, weights)
+            .with_context(|| format!("{} does not match {CONFIG_FILE}", path.display()))?;
+        model.calibration = Calibration::load(dir)?;
+        Ok(model)
     }
 
     /// Builds the networks from `weights`, which must hold exactly what `config` describes.
@@ -54,7 +60,12 @@ impl LearnedModel {
         {
             anyhow::bail!("unexpected tensor {extra}");
         }
-        Ok(Self { config, sgn, edn })
+        Ok(Self {
+            config,
+            sgn,
+            edn,
+            calibration: None,
+        })
     }
 
     /// SGN, then EDN toward node 0's expected goal: what `hatn eval --model` scores.

@@ -102,13 +102,14 @@ fn decode_mode(
     along: Along<'_>,
     goal_m: f32,
     probability: f32,
-    theta: Option<&[f32]>,
+    theta: Option<(&[f32], usize)>,
     s: &mut Scratch,
 ) -> LearnedMode {
     let mut inc: Increments = [0.0; 2 * T_F];
+    let (theta, steps) = theta.map_or((None, 0), |(t, n)| (Some(t), n));
     model
         .edn
-        .decode_adapted(along.edn, goal_m, theta, s, &mut inc);
+        .decode_adapted(along.edn, goal_m, theta, steps, s, &mut inc);
     LearnedMode {
         path: along.path,
         probability,
@@ -143,11 +144,11 @@ pub fn learned_modes(
     out.modes[0] = match adapt.as_mut() {
         Some(a) => {
             let mut inc: Increments = [0.0; 2 * T_F];
-            let tau = a.state.tau();
+            let (tau, steps) = (a.state.tau(), a.state.horizon());
             let theta = Some(a.state.theta());
             model
                 .edn
-                .decode_with_jacobian(x.edn, mean, theta, tau, s, &mut inc);
+                .decode_with_jacobian(x.edn, mean, theta, steps, tau, s, &mut inc);
             let last = (T_H - 1) * EDN_IN;
             let prev = [x.edn[last], x.edn[last + 1]];
             let (jac, ctx) = (&s.jacobian, s.context());
@@ -162,7 +163,7 @@ pub fn learned_modes(
         }
         None => decode_mode(model, x.map, primary, mean, p_primary, None, s),
     };
-    let theta = adapt.as_ref().map(|a| a.state.theta());
+    let theta = adapt.as_ref().map(|a| (a.state.theta(), a.state.horizon()));
     out.n = 1;
     if p_primary < 1.0 {
         for r in x.routes.iter().filter(|r| r.path != x.path) {

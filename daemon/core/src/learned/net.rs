@@ -468,41 +468,46 @@ impl Edn {
     /// Decodes from the context in `s.context` toward `goal_m`; the current increment is the
     /// history's last `(ds, dd)`.
     pub fn decode(&self, history: &[f32], goal_m: f32, s: &mut Scratch, out: &mut Increments) {
-        self.decode_adapted(history, goal_m, None, s, out);
+        self.decode_adapted(history, goal_m, None, T_F, s, out);
     }
 
     /// [`Edn::decode`] with the output layer's parameters replaced by `output` (laid out as
     /// [`OutputLayer`]: the `[dense, 2]` weight row-major, then the bias), as online adaptation
-    /// tunes them.
+    /// tunes them, for the first `adapted_steps` steps (the trained layer after them).
     pub fn decode_adapted(
         &self,
         history: &[f32],
         goal_m: f32,
         output: Option<&[f32]>,
+        adapted_steps: usize,
         s: &mut Scratch,
         out: &mut Increments,
     ) {
         let last = (T_H - 1) * EDN_IN;
         let prev = [history[last], history[last + 1]];
-        self.decode_steps(prev, goal_m, output, 0, s, out);
+        self.decode_steps(prev, goal_m, output, adapted_steps, 0, s, out);
     }
 
     /// [`Edn::decode_adapted`] that also leaves in `s.jacobian` the exact Jacobian of the first
     /// `tau` predicted positions (relative Frenet `(s, d)`, the running sums of the increments)
     /// with respect to the output layer's parameters: `[2 tau, 2 dense + 2]` row-major, row
-    /// `2 (k - 1) + c` for coordinate `c` of step `k`. What the MEKF linearises.
+    /// `2 (k - 1) + c` for coordinate `c` of step `k`. What the MEKF linearises. Needs
+    /// `adapted_steps >= tau`.
+    #[allow(clippy::too_many_arguments)]
     pub fn decode_with_jacobian(
         &self,
         history: &[f32],
         goal_m: f32,
         output: Option<&[f32]>,
+        adapted_steps: usize,
         tau: usize,
         s: &mut Scratch,
         out: &mut Increments,
     ) {
         let last = (T_H - 1) * EDN_IN;
         let prev = [history[last], history[last + 1]];
-        self.decode_steps(prev, goal_m, output, tau.clamp(1, T_F), s, out);
+        let tau = tau.clamp(1, T_F);
+        self.decode_steps(prev, goal_m, output, adapted_steps.max(tau), tau, s, out);
     }
 
     /// Decodes from the context in `s.context` and the current increment `prev`; with
@@ -517,17 +522,20 @@ impl Edn {
         prev: [f32; 2],
         goal_m: f32,
         output: Option<&[f32]>,
+        adapted_steps: usize,
         s: &mut Scratch,
         out: &mut Increments,
     ) {
-        self.decode_steps(prev, goal_m, output, 0, s, out);
+        self.decode_steps(prev, goal_m, output, adapted_steps, 0, s, out);
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn decode_steps(
         &self,
         mut prev: [f32; 2],
         goal_m: f32,
         output: Option<&[f32]>,
+        adapted_steps: usize,
         tau: usize,
         s: &mut Scratch,
         out: &mut Increments,
@@ -565,6 +573,7 @@ impl Edn {
             self.dense2.forward(&s.y1, 1, &mut s.y2);
             tanh_in_place(&mut s.y2);
             let mut y = [0.0f32; 2];
+            let output = output.filter(|_| k < adapted_steps);
             match output {
                 Some(theta) => {
                     y = [theta[2 * dense], theta[2 * dense + 1]];
@@ -871,9 +880,9 @@ mod tests {
         let n = theta.len();
         let mut s = Scratch::default();
         let mut inc = [0.0; 2 * T_F];
-        for tau in [1, 2, 4] {
+        for tau in [1, 2, 4, 9] {
             edn.encode(&history, &mut s);
-            edn.decode_with_jacobian(&history, 12.0, Some(&theta), tau, &mut s, &mut inc);
+            edn.decode_with_jacobian(&history, 12.0, Some(&theta), T_F, tau, &mut s, &mut inc);
             let jac = s.jacobian.clone();
             assert_eq!(jac.len(), 2 * tau * n);
             let mut worst = 0.0f32;
@@ -883,9 +892,9 @@ mod tests {
                 plus[i] += eps;
                 let mut minus = theta.clone();
                 minus[i] -= eps;
-                edn.decode_adapted(&history, 12.0, Some(&plus), &mut s, &mut inc);
+                edn.decode_adapted(&history, 12.0, Some(&plus), T_F, &mut s, &mut inc);
                 let p = positions(&inc, tau);
-                edn.decode_adapted(&history, 12.0, Some(&minus), &mut s, &mut inc);
+                edn.decode_adapted(&history, 12.0, Some(&minus), T_F, &mut s, &mut inc);
                 let m = positions(&inc, tau);
                 for r in 0..2 * tau {
                     let numeric = (p[r] - m[r]) / (2.0 * eps);
@@ -896,8 +905,8 @@ mod tests {
         }
         // The increments are those of the plain decode.
         let mut plain = [0.0; 2 * T_F];
-        edn.decode_adapted(&history, 12.0, Some(&theta), &mut s, &mut plain);
-        edn.decode_with_jacobian(&history, 12.0, Some(&theta), 3, &mut s, &mut inc);
+        edn.decode_adapted(&history, 12.0, Some(&theta), T_F, &mut s, &mut plain);
+        edn.decode_with_jacobian(&history, 12.0, Some(&theta), T_F, 3, &mut s, &mut inc);
         assert_eq!(plain, inc);
     }
 }

@@ -11,6 +11,7 @@ use hatn_core::eval::{
 };
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
+use hatn_core::learned::calibration::{CALIBRATION_FILE, Calibration, Coverage};
 use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{RouteMode, Routing};
@@ -37,6 +38,16 @@ pub struct EvalArgs {
     pub adapt: bool,
     #[command(flatten)]
     pub mekf: crate::cli::MekfArgs,
+    /// With --model: instead of scoring, time the model per batch of 8, 32, 64 and 128
+    /// vehicles (burn forward, the served fast path, and fast path + MEKF) on the recordings'
+    /// samples.
+    #[arg(long, requires = "model")]
+    pub speed: bool,
+    /// With --model: fit the served uncertainty (the per-step radius holding 68 % of these
+    /// recordings' true positions around mode 0) and write it to the model directory's
+    /// calibration.json; run it on validation recordings, then measure coverage on others.
+    #[arg(long, requires = "model")]
+    pub calibrate: bool,
     /// One sample every this many frames.
     #[arg(long, default_value_t = 10)]
     pub stride: usize,
@@ -65,7 +76,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if args.stride == 0 {
         anyhow::bail!("--stride must be at least 1");
     }
-    let model = match &args.model {
+    let mut model = match &args.model {
         Some(dir) => Some(
             LearnedModel::load(dir)
                 .with_context(|| format!("loading --model {}", dir.display()))?,
@@ -76,6 +87,18 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         .with_context(|| format!("loading map {}", args.map.display()))?;
     let recordings =
         read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
+    if let (true, Some(dir)) = (args.speed, &args.model) {
+        let report = crate::cli::speed::speed(&map, &recordings, dir, args.mekf.config()?)?;
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string(&report).context("writing JSON")?
+            );
+        } else {
+            print!("{}", crate::cli::speed::table(&report));
+        }
+        return Ok(());
+    }
 
     let ridge = if args.fit.is_empty() {
         None
@@ -118,7 +141,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             &mut acc,
         )
         .with_context(|| format!("scoring the model on {}", rec.name))?;
-        if let (true, Some(m)) = (args.adapt, &model) {
+        // The time-ordered pass: adaptation, and the per-sample errors of calibration and
+        // coverage.
+        let calibrated = model.as_ref().is_some_and(|m| m.calibration.is_some());
+        if let (true, Some(m)) = (args.adapt || args.calibrate || calibrated, &model) {
             score_adaptation(
                 &mut routing,
                 &assigned,
@@ -150,17 +176,42 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         )
         .with_context(|| format!("writing {}", png.display()))?;
     }
+    if let (true, Some(m), Some(dir)) = (args.calibrate, model.as_mut(), &args.model) {
+        let c = Calibration::from_errors(&adaptation.base_errors)
+            .context("no samples to calibrate the model on")?;
+        c.save(dir)?;
+        eprintln!(
+            "calibrated {} on {} samples: sigma {:.3} m at 0.3 s, {:.3} at 1 s, {:.3} at 2 s, {:.3} at 3 s",
+            dir.join(CALIBRATION_FILE).display(),
+            c.samples,
+            c.sigma_m[2],
+            c.sigma_m[9],
+            c.sigma_m[19],
+            c.sigma_m[29]
+        );
+        m.calibration = Some(c);
+    }
+    let coverage = model
+        .as_ref()
+        .and_then(|m| m.calibration.as_ref())
+        .map(|c| coverage_of(&adaptation, c, args.adapt));
     let adapt_json = args.adapt.then(|| adaptation_json(&adaptation, &mekf));
     if args.json {
         let mut v = report.json();
         if let (Some(a), Some(obj)) = (adapt_json, v.as_object_mut()) {
             obj.insert("adaptation".into(), a);
         }
+        if let (Some(c), Some(obj)) = (&coverage, v.as_object_mut()) {
+            obj.insert("coverage".into(), coverage_json(c));
+        }
         println!("{v}");
     } else {
         print!("{}", report.table());
         if args.adapt {
             print!("{}", adaptation_table(&adaptation, &mekf));
+        }
+        if let Some(c) = &coverage {
+            print!("{}", coverage_table(c));
         }
     }
     Ok(())
@@ -228,6 +279,67 @@ pub fn adaptation_table(a: &AdaptationScores, mekf: &MekfConfig) -> String {
     for (name, [p, q]) in PAPER_ADE.iter().zip(&a.paper.ade) {
         let (p, q) = (p.mean(), q.mean());
         out += &format!("  {name:<38} {p:>9.4} {q:>13.4} {:>9}\n", change(p, q));
+    }
+    out
+}
+
+/// The horizons coverage is reported at (0-based steps) and their names.
+const COVERAGE_AT: [(usize, &str); 4] = [(2, "0.3s"), (9, "1s"), (19, "2s"), (29, "3s")];
+
+/// Coverage of the calibrated radius around mode 0, trained and (with `--adapt`) adapted.
+pub fn coverage_of(
+    a: &AdaptationScores,
+    c: &Calibration,
+    adapted: bool,
+) -> Vec<(&'static str, Coverage)> {
+    let of = |errors: &[[f32; hatn_types::T_F]]| {
+        let mut cov = Coverage::default();
+        errors.iter().for_each(|e| cov.add(e, &c.sigma_m));
+        cov
+    };
+    let mut out = vec![("hatn", of(&a.base_errors))];
+    if adapted {
+        out.push(("hatn_adapted", of(&a.adapted_errors)));
+    }
+    out
+}
+
+fn coverage_json(c: &[(&str, Coverage)]) -> serde_json::Value {
+    let mut obj = serde_json::Map::new();
+    for (name, cov) in c {
+        let mut m = serde_json::Map::new();
+        for (k, at) in COVERAGE_AT {
+            let [one, two] = cov.at(k);
+            m.insert(at.into(), serde_json::json!({"1sigma": one, "2sigma": two}));
+        }
+        let [one, two] = cov.overall();
+        m.insert(
+            "all".into(),
+            serde_json::json!({"1sigma": one, "2sigma": two}),
+        );
+        m.insert("samples".into(), cov.samples().into());
+        obj.insert((*name).into(), m.into());
+    }
+    obj.into()
+}
+
+fn coverage_table(c: &[(&str, Coverage)]) -> String {
+    let mut out = String::from(
+        "\ncoverage of the served sigma (fraction of true positions within 1 sigma / 2 sigma)\n",
+    );
+    out += &format!("  {:<14}", "method");
+    for (_, at) in COVERAGE_AT {
+        out += &format!(" {at:>13}");
+    }
+    out += &format!(" {:>13}\n", "all steps");
+    for (name, cov) in c {
+        out += &format!("  {name:<14}");
+        for (k, _) in COVERAGE_AT {
+            let [one, two] = cov.at(k);
+            out += &format!("   {one:.3}/{two:.3}");
+        }
+        let [one, two] = cov.overall();
+        out += &format!("   {one:.3}/{two:.3}\n");
     }
     out
 }

@@ -9,6 +9,7 @@ pub mod inspect;
 pub mod render;
 pub mod replay;
 pub mod simulate;
+pub mod speed;
 pub mod train;
 
 #[derive(Debug, Parser)]
@@ -76,6 +77,9 @@ pub struct MekfArgs {
     /// Steps τ of each MEKF correction (1 to 10).
     #[arg(long, alias = "tau", default_value_t = MekfConfig::default().tau)]
     pub mekf_tau: usize,
+    /// Decoding steps that use the adapted layer (tau to 30; the trained layer after them).
+    #[arg(long, default_value_t = MekfConfig::default().horizon)]
+    pub mekf_horizon: usize,
 }
 
 impl MekfArgs {
@@ -86,6 +90,7 @@ impl MekfArgs {
             sigma_r: self.mekf_sigma_r,
             sigma_q: self.mekf_sigma_q,
             tau: self.mekf_tau,
+            horizon: self.mekf_horizon,
         };
         c.validate()?;
         Ok(c)
