@@ -97,5 +97,30 @@ fn demo_then_replay_matches_eval_within_one_percent() {
             "{metric} (hatn): online {online} vs eval {offline}"
         );
     }
+    drop(_d);
+
+    // With online adaptation: hatnd --model --adapt against `hatn eval --adapt --route
+    // inferred` on the samples the model serves (replay scores both).
+    let prefix = unique_prefix("replay-adapt");
+    let _d = Daemon::start_with(&prefix, &["--map", &map, "--model", &model, "--adapt"]);
+    let replay = hatn_json(&[
+        "replay", "--map", &map, "--tracks", &tracks, "--rate", "max", "--json", "--prefix",
+        &prefix, "--model", &model, "--adapt",
+    ]);
+    assert_eq!(num(&replay, &["unanswered"]), 0.0);
+    for metric in ["ade_3s", "fde_3s", "ade_0_3s", "fde_0_3s"] {
+        let online = num(&replay, &["online_model", metric]);
+        let offline = num(&replay, &["offline_hatn_adapted", metric]);
+        eprintln!("{metric}: online {online:.6} m, hatn eval --adapt {offline:.6} m");
+        assert!(
+            (online - offline).abs() < 1e-4,
+            "{metric} (hatn_adapted): online {online} vs eval {offline}"
+        );
+    }
+    assert_ne!(
+        num(&replay, &["offline_hatn_adapted", "ade_0_3s"]),
+        num(&replay, &["offline_hatn", "ade_0_3s"]),
+        "adaptation changed nothing"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -43,17 +43,17 @@ pub struct Settings {
     /// MEKF forgetting factor λ, in (0, 1] [default: 0.999999]
     #[arg(long)]
     pub mekf_lambda: Option<f32>,
-    /// MEKF measurement noise R = σ_r · I, m² [default: 0.01]
+    /// MEKF measurement noise R = σ_r · I, m² [default: 0.00001]
     #[arg(long)]
     pub mekf_sigma_r: Option<f32>,
     /// MEKF process noise Q = σ_q · I [default: 0]
     #[arg(long)]
     pub mekf_sigma_q: Option<f32>,
-    /// Steps τ of each MEKF correction, 1 to 10 [default: 1]
+    /// Steps τ of each MEKF correction, 1 to 10 [default: 2]
     #[arg(long)]
     pub mekf_tau: Option<usize>,
     /// Decoding steps that use the adapted layer, tau to 30 (the trained layer decodes the
-    /// rest) [default: 30]
+    /// rest) [default: 3]
     #[arg(long)]
     pub mekf_horizon: Option<usize>,
     /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)
@@ -376,6 +376,38 @@ mod tests {
         })
         .unwrap_err();
         assert!(format!("{e:#}").contains("origin"), "{e:#}");
+    }
+
+    #[test]
+    fn adaptation_is_off_by_default_and_checked_when_on() {
+        let c = ServiceConfig::resolve(Settings::default()).unwrap();
+        assert_eq!(c.adapt, None);
+        let model = Some(PathBuf::from("/models/m"));
+        let c = ServiceConfig::resolve(
+            Settings::from_toml("adapt = true\nmekf_tau = 3\nmekf_horizon = 5\n")
+                .unwrap()
+                .over(Settings {
+                    model: model.clone(),
+                    ..Settings::default()
+                }),
+        )
+        .unwrap();
+        let mekf = c.adapt.expect("adapting");
+        assert_eq!((mekf.tau, mekf.horizon), (3, 5));
+        assert_eq!(mekf.sigma_r, MekfConfig::default().sigma_r);
+        for (toml, word) in [
+            ("adapt = true\n", "model"),
+            ("adapt = true\nmekf_tau = 0\n", "tau"),
+            ("adapt = true\nmekf_lambda = 1.5\n", "lambda"),
+            ("adapt = true\nmekf_tau = 4\nmekf_horizon = 3\n", "horizon"),
+        ] {
+            let mut s = Settings::from_toml(toml).unwrap();
+            if word != "model" {
+                s.model = model.clone();
+            }
+            let e = ServiceConfig::resolve(s).unwrap_err().to_string();
+            assert!(e.contains(word) && !e.contains('\n'), "{toml}: {e}");
+        }
     }
 
     #[test]

@@ -55,18 +55,23 @@ pub struct MekfConfig {
 }
 
 impl Default for MekfConfig {
-    /// MEKF_MAME's defaults but σ_r: its 1 (m²) barely moves θ on centimetre errors. Swept on
-    /// MA 010–011 (σ_r 1, 1e-2, 1e-3, 1e-4, 1e-6; λ 1 − 1e-6, 0.999, 0.99, 0.9; p0 1e-3 to 1):
-    /// smaller σ_r or λ cut the 0.3 s error more (up to 8 %) but raise the 3 s error (up to
-    /// 7 %, and diverge at λ 0.9); 1e-2 is the strongest that keeps 3 s within 1 %.
+    /// MEKF_MAME's p0, λ and σ_q; τ, σ_r and the horizon swept on MA 010–011 with the model
+    /// trained on MA 000–011 (`hatn eval --adapt`, ADE at 0.3 s and 3 s against the trained
+    /// layer on the same samples):
+    /// - σ_r (m²): MEKF_MAME's 1 barely moves θ on millimetre errors; 1e-2 … 1e-5 cut the
+    ///   0.3 s error more and more, 1e-6 overshoots (resets).
+    /// - τ: 2 beats 1 (−22 % against −7 % at 0.3 s); τ ≥ 3 reuses each observation three times
+    ///   and diverges at this σ_r (it needs σ_r ≥ 1e-4, and then gains less).
+    /// - horizon: over all 30 steps the adapted residual acts as an acceleration and ADE at 3 s
+    ///   rises 2–7 %; adapting the first 3 steps keeps the 0.3 s gain and leaves 3 s unchanged.
     fn default() -> Self {
         Self {
             p0: 1e-2,
             lambda: 1.0 - 1e-6,
-            sigma_r: 1e-2,
+            sigma_r: 1e-5,
             sigma_q: 0.0,
-            tau: 1,
-            horizon: T_F,
+            tau: 2,
+            horizon: 3,
         }
     }
 }
@@ -114,14 +119,16 @@ pub struct Mekf {
     cfg: MekfConfig,
     base: Vec<f32>,
     pub theta: Vec<f32>,
-    /// n × n, row-major.
-    p: Vec<f32>,
+    /// n × n, row-major. The filter's own arithmetic is in f64: with τ > 2 the rows of H are
+    /// nearly parallel (successive positions), H P Hᵀ spans four or five decades above R, and
+    /// f32 loses P's positive definiteness within a few hundred corrections.
+    p: Vec<f64>,
     /// P Hᵀ, n × m.
-    pht: Vec<f32>,
+    pht: Vec<f64>,
     /// H P Hᵀ + R, then its Cholesky factor, m × m.
-    s: Vec<f32>,
+    s: Vec<f64>,
     /// K, n × m.
-    k: Vec<f32>,
+    k: Vec<f64>,
     /// Corrections since the last reset...
     pub updates: u64,
     /// ...and since the filter was made.
@@ -169,7 +176,7 @@ impl Mekf {
         self.theta.copy_from_slice(&self.base);
         self.p.fill(0.0);
         for i in 0..n {
-            self.p[i * n + i] = self.cfg.p0;
+            self.p[i * n + i] = f64::from(self.cfg.p0);
         }
         self.updates = 0;
         self.resets += 1;
@@ -181,15 +188,16 @@ impl Mekf {
         let n = self.theta.len();
         for (r, o) in out.iter_mut().enumerate() {
             let hr = &h[r * n..(r + 1) * n];
-            let mut acc = 0.0f32;
+            let mut acc = 0.0f64;
             for (i, &hi) in hr.iter().enumerate() {
                 if hi == 0.0 {
                     continue;
                 }
                 let row = &self.p[i * n..(i + 1) * n];
-                acc += hi * row.iter().zip(hr).map(|(p, h)| p * h).sum::<f32>();
+                let ph: f64 = row.iter().zip(hr).map(|(p, h)| p * f64::from(*h)).sum();
+                acc += f64::from(hi) * ph;
             }
-            *o = acc.max(0.0);
+            *o = acc.max(0.0) as f32;
         }
     }
 
@@ -212,7 +220,7 @@ impl Mekf {
             let row = &self.p[r * n..(r + 1) * n];
             for c in 0..m {
                 let hc = &h[c * n..(c + 1) * n];
-                self.pht[r * m + c] = row.iter().zip(hc).map(|(p, h)| p * h).sum();
+                self.pht[r * m + c] = row.iter().zip(hc).map(|(p, h)| p * f64::from(*h)).sum();
             }
         }
         // S = H P Hᵀ + R (m × m), then its Cholesky factor L (lower, in place).
@@ -220,8 +228,12 @@ impl Mekf {
         for a in 0..m {
             let ha = &h[a * n..(a + 1) * n];
             for b in 0..=a {
-                let v: f32 = (0..n).map(|j| ha[j] * self.pht[j * m + b]).sum();
-                let v = v + if a == b { self.cfg.sigma_r } else { 0.0 };
+                let v: f64 = (0..n).map(|j| f64::from(ha[j]) * self.pht[j * m + b]).sum();
+                let v = v + if a == b {
+                    f64::from(self.cfg.sigma_r)
+                } else {
+                    0.0
+                };
                 s[a * m + b] = v;
                 s[b * m + a] = v;
             }
@@ -237,18 +249,20 @@ impl Mekf {
             cholesky_solve(s, m, k);
         }
         // θ += K e; P = λ⁻¹ (P − K (P Hᵀ)ᵀ + Q).
-        let inv_lambda = 1.0 / self.cfg.lambda;
+        let inv_lambda = 1.0 / f64::from(self.cfg.lambda);
+        let sigma_q = f64::from(self.cfg.sigma_q);
         let mut diverged = false;
         for r in 0..n {
             let k = &self.k[r * m..(r + 1) * m];
-            self.theta[r] += k.iter().zip(e).map(|(k, e)| k * e).sum::<f32>();
+            let step: f64 = k.iter().zip(e).map(|(k, e)| k * f64::from(*e)).sum();
+            self.theta[r] += step as f32;
             diverged |=
                 !self.theta[r].is_finite() || (self.theta[r] - self.base[r]).abs() > MAX_DRIFT;
             let row = &mut self.p[r * n..(r + 1) * n];
             for (j, v) in row.iter_mut().enumerate() {
                 let pj = &self.pht[j * m..(j + 1) * m];
-                let khp: f32 = k.iter().zip(pj).map(|(k, p)| k * p).sum();
-                *v = (*v - khp + if r == j { self.cfg.sigma_q } else { 0.0 }) * inv_lambda;
+                let khp: f64 = k.iter().zip(pj).map(|(k, p)| k * p).sum();
+                *v = (*v - khp + if r == j { sigma_q } else { 0.0 }) * inv_lambda;
             }
         }
         // Keep P symmetric (rounding breaks it slowly) and positive on its diagonal.
@@ -272,7 +286,7 @@ impl Mekf {
 
 /// Cholesky factor (lower) of the symmetric `m × m` matrix `a`, in place; `false` when it is not
 /// positive definite.
-fn cholesky_in_place(a: &mut [f32], m: usize) -> bool {
+fn cholesky_in_place(a: &mut [f64], m: usize) -> bool {
     for j in 0..m {
         let mut d = a[j * m + j];
         for k in 0..j {
@@ -295,7 +309,7 @@ fn cholesky_in_place(a: &mut [f32], m: usize) -> bool {
 }
 
 /// Solves `L Lᵀ x = b` in place with the factor of [`cholesky_in_place`].
-fn cholesky_solve(l: &[f32], m: usize, b: &mut [f32]) {
+fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
     for i in 0..m {
         let mut v = b[i];
         for k in 0..i {
@@ -643,6 +657,60 @@ mod tests {
             &first_positions(&truth, &history, &mut s, &mut target),
         );
         assert!(after < before / 10.0, "error {before} -> {after}");
+    }
+
+    /// Perception that pauses, repeats and jumps: a correction needs the prediction made τ
+    /// frames before and every frame since; a gap only skips corrections, a repeated or earlier
+    /// frame forgets the memory rather than mixing steps.
+    #[test]
+    fn corrections_follow_the_perception_clock() {
+        use crate::data::test_map::{osm, v};
+        use crate::map::Map;
+        let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
+            .expect("a straight road");
+        let line = &map.path(0).line;
+        let dense = 4;
+        let n = 2 * dense + 2;
+        let cfg = MekfConfig {
+            tau: 2,
+            horizon: 3,
+            ..MekfConfig::default()
+        };
+        let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
+        // Predicts 1 m per frame along the road; the vehicle drives 1.02 m per frame.
+        let mut inc = [0.0f32; 2 * T_F];
+        for k in 0..T_F {
+            inc[2 * k] = 1.0;
+        }
+        let jacobian = layer_jacobian(&[0.5; 4]);
+        let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
+        let pos = |frame: i64| v(10.0 + 1.02 * frame as f64, 0.0);
+        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
+            let c = a.observe(&map, frame, pos(frame));
+            let now = line.project(pos(frame));
+            a.record(frame, 0, now, &inc, &jacobian, &[0.0; 4], [1.0, 0.0], 30.0);
+            c.map(|c| c.frame)
+        };
+        assert_eq!(step(&mut a, 0), None);
+        assert_eq!(step(&mut a, 1), None);
+        assert_eq!(step(&mut a, 2), Some(0));
+        assert_eq!(step(&mut a, 3), Some(1));
+        assert!(a.adapted() && a.theta() != [0.1; 10]);
+        // Frame 4 is lost: frames 5 and 6 each miss one of their two observations.
+        assert_eq!(step(&mut a, 5), None);
+        assert_eq!(step(&mut a, 6), None);
+        assert_eq!(step(&mut a, 7), Some(5));
+        // A repeated frame, then one from the past: the memory is forgotten each time.
+        assert_eq!(step(&mut a, 7), None);
+        assert_eq!(step(&mut a, 8), None);
+        assert_eq!(step(&mut a, 4), None);
+        assert_eq!(step(&mut a, 5), None);
+        assert_eq!(step(&mut a, 6), Some(4));
+        let updates = a.filter.updates;
+        assert_eq!(updates, 4);
+        a.reset();
+        assert!(!a.adapted() && a.theta() == [0.1; 10]);
+        assert_eq!(step(&mut a, 100), None);
     }
 
     #[test]

@@ -21,6 +21,7 @@ use crate::render::{KeyItem, SceneRenderer, TrajectoryKind, VehicleShape, scene_
 use crate::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::data::{ReadOptions, Recording, read_file};
 use hatn_core::learned::LearnedModel;
+use hatn_core::learned::calibration::CALIBRATION_FILE;
 use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
 use hatn_core::map::Map;
 use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
@@ -189,7 +190,7 @@ fn start_daemon(
 }
 
 /// The default model's files, compiled in so the demo works from any directory.
-const BUILTIN_MODEL: [(&str, &[u8]); 2] = [
+const BUILTIN_MODEL: [(&str, &[u8]); 3] = [
     (
         CONFIG_FILE,
         include_bytes!("../../models/sim-intersection/config.json"),
@@ -197,6 +198,10 @@ const BUILTIN_MODEL: [(&str, &[u8]); 2] = [
     (
         WEIGHTS_FILE,
         include_bytes!("../../models/sim-intersection/weights.bin"),
+    ),
+    (
+        CALIBRATION_FILE,
+        include_bytes!("../../models/sim-intersection/calibration.json"),
     ),
 ];
 

@@ -150,8 +150,11 @@ pub struct ReplayReport {
     pub offline_path_cv: Option<ErrorSummary>,
     /// With `--model`, `hatn eval --route inferred`'s "hatn" on the same samples.
     pub offline_hatn: Option<ErrorSummary>,
-    /// With `--adapt`, `hatn eval --adapt --route inferred`'s "hatn_adapted" on the same samples.
+    /// With `--adapt`, `hatn eval --adapt --route inferred`'s "hatn_adapted": the samples the
+    /// model serves (those `online_model` scores).
     pub offline_hatn_adapted: Option<ErrorSummary>,
+    /// What hatnd served on the samples it served by the model.
+    pub online_model: Option<ErrorSummary>,
     /// Round trip as the client sees it: publish to the answering frame in hand.
     pub latency: Percentiles,
     /// hatnd's own time from receiving a snapshot to publishing its frame.
@@ -202,6 +205,7 @@ pub fn replay(
     let mut compute = histogram()?;
     let mut online = ErrorAccumulator::default();
     let mut online_best = ErrorAccumulator::default();
+    let mut online_model = ErrorAccumulator::default();
     let mut offline = ErrorAccumulator::default();
     let mut offline_path = ErrorAccumulator::default();
     let mut route_scratch = RouteInference::default();
@@ -228,6 +232,7 @@ pub fn replay(
         offline_path_cv: None,
         offline_hatn: None,
         offline_hatn_adapted: None,
+        online_model: None,
         latency: Percentiles::default(),
         daemon_compute: Percentiles::default(),
         wall_s: 0.0,
@@ -351,6 +356,9 @@ pub fn replay(
                             for (i, pred) in trajectories.enumerate() {
                                 if i == 0 {
                                     online.add(&pred, &truth);
+                                    if a.status & status::MODEL != 0 {
+                                        online_model.add(&pred, &truth);
+                                    }
                                 }
                                 modes_served += 1;
                                 let ade = pred
@@ -389,6 +397,7 @@ pub fn replay(
     }
     report.online = (online.samples() > 0).then(|| online.summary());
     report.online_best_of_modes = (online_best.samples() > 0).then(|| online_best.summary());
+    report.online_model = (online_model.samples() > 0).then(|| online_model.summary());
     report.mean_modes = modes_served as f64 / online.samples().max(1) as f64;
     report.offline_cv = (offline.samples() > 0).then(|| offline.summary());
     report.offline_path_cv = (offline_path.samples() > 0).then(|| offline_path.summary());
@@ -418,10 +427,10 @@ fn scored_windows(map: Option<&Map>, rec: &Recording) -> HashMap<i64, Vec<Window
 fn row(name: &str, s: Option<&ErrorSummary>) -> String {
     match s {
         Some(s) => format!(
-            "  {name:<18} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+            "  {name:<20} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
             s.ade_0_3s, s.fde_0_3s, s.ade_3s, s.fde_3s
         ),
-        None => format!("  {name:<18} {:>8} {:>8} {:>8} {:>8}", "-", "-", "-", "-"),
+        None => format!("  {name:<20} {:>8} {:>8} {:>8} {:>8}", "-", "-", "-", "-"),
     }
 }
 
@@ -450,7 +459,7 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
         r.mean_modes
     );
     out += &format!(
-        "  {:<18} {:>8} {:>8} {:>8} {:>8}\n",
+        "  {:<20} {:>8} {:>8} {:>8} {:>8}\n",
         "error (m)", "ADE0.3s", "FDE0.3s", "ADE3s", "FDE3s"
     );
     out += &row("online (hatnd)", r.online.as_ref());
@@ -464,7 +473,10 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
         out += "\n";
     }
     if r.offline_hatn_adapted.is_some() {
+        out += &row("online, model only", r.online_model.as_ref());
+        out += "\n";
         out += &row("offline hatn_adapted", r.offline_hatn_adapted.as_ref());
+        out += "\n";
     }
     if r.offline_hatn.is_some() {
         out += &row("offline hatn", r.offline_hatn.as_ref());
