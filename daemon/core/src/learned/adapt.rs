@@ -685,7 +685,7 @@ mod tests {
         let jacobian = layer_jacobian(&[0.5; 4]);
         let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
         let pos = |frame: i64| v(10.0 + 1.02 * frame as f64, 0.0);
-        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
+        let step = |a: &mut VehicleAdaptation, frame: i64| {
             let c = a.observe(&map, frame, pos(frame));
             let now = line.project(pos(frame));
             a.record(frame, 0, now, &inc, &jacobian, &[0.0; 4], [1.0, 0.0], 30.0);
