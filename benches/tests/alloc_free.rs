@@ -193,58 +193,62 @@ fn the_adapted_model_loop_allocates_nothing_after_warm_up() {
         }
     }
     assert!(inputs.len() > 40, "{} model inputs", inputs.len());
-    let mekf = MekfConfig {
-        tau: 3,
-        sigma_r: 1e-3,
-        ..MekfConfig::default()
-    };
-    let mut state = VehicleAdaptation::new(&model.edn.output_parameters(), mekf);
-    let mut s = Scratch::default();
-    let mut intention = SgnOutput::default();
-    let mut inc: Increments = [0.0; 2 * T_F];
-    let mut step = |i: usize, state: &mut VehicleAdaptation| {
-        let (frame, pos, path, now, sgn, edn) = &inputs[i];
-        state.observe(&map, *frame, *pos);
-        model.sgn.forward(sgn, &mut s, &mut intention);
-        let goal = intention.goal_mean_m();
-        model.edn.encode(edn, &mut s);
-        let theta = Some(state.theta());
-        model
-            .edn
-            .decode_with_jacobian(edn, goal, theta, T_F, 3, &mut s, &mut inc);
-        let last = (T_H - 1) * hatn_core::learned::features::EDN_IN;
-        let prev = [edn[last], edn[last + 1]];
-        state.record(
-            *frame,
-            *path,
-            *now,
-            &inc,
-            &s.jacobian,
-            s.context(),
-            prev,
-            goal,
-        );
-    };
-    // Warm-up: one pass sizes every buffer for the largest graph of the scene; then the same
-    // vehicle again from a reset state (as a slot reused by a new vehicle).
-    for i in 0..inputs.len() {
-        step(i, &mut state);
-    }
-    state.reset();
-    let n = allocations_during(|| {
+    // Both ways of linearising the corrections.
+    for relinearize in [false, true] {
+        let mekf = MekfConfig {
+            tau: 3,
+            sigma_r: 1e-3,
+            relinearize,
+            ..MekfConfig::default()
+        };
+        let mut state = VehicleAdaptation::new(&model.edn.output_parameters(), mekf);
+        let mut s = Scratch::default();
+        let mut intention = SgnOutput::default();
+        let mut inc: Increments = [0.0; 2 * T_F];
+        let mut step = |i: usize, state: &mut VehicleAdaptation| {
+            let (frame, pos, path, now, sgn, edn) = &inputs[i];
+            state.observe(&map, &model.edn, &mut s, *frame, *pos);
+            model.sgn.forward(sgn, &mut s, &mut intention);
+            let goal = intention.goal_mean_m();
+            model.edn.encode(edn, &mut s);
+            let theta = Some(state.theta());
+            model
+                .edn
+                .decode_with_jacobian(edn, goal, theta, T_F, 3, &mut s, &mut inc);
+            let last = (T_H - 1) * hatn_core::learned::features::EDN_IN;
+            let prev = [edn[last], edn[last + 1]];
+            state.record(
+                *frame,
+                *path,
+                *now,
+                &inc,
+                Some(&s.jacobian),
+                s.context(),
+                prev,
+                goal,
+            );
+        };
+        // Warm-up: one pass sizes every buffer for the largest graph of the scene; then the same
+        // vehicle again from a reset state (as a slot reused by a new vehicle).
         for i in 0..inputs.len() {
             step(i, &mut state);
         }
-    });
-    assert!(
-        state.filter.updates > 20,
-        "{} corrections",
-        state.filter.updates
-    );
-    assert_eq!(
-        n,
-        0,
-        "{n} allocations in {} steady-state steps",
-        inputs.len()
-    );
+        state.reset();
+        let n = allocations_during(|| {
+            for i in 0..inputs.len() {
+                step(i, &mut state);
+            }
+        });
+        assert!(
+            state.filter.updates > 20,
+            "{} corrections",
+            state.filter.updates
+        );
+        assert_eq!(
+            n,
+            0,
+            "{n} allocations in {} steady-state steps",
+            inputs.len()
+        );
+    }
 }

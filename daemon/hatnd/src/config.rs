@@ -56,6 +56,10 @@ pub struct Settings {
     /// rest) [default: 3]
     #[arg(long)]
     pub mekf_horizon: Option<usize>,
+    /// Linearise each MEKF correction at the current parameters (re-predict the past) rather
+    /// than at those of the prediction [default: true]
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub mekf_relinearize: Option<bool>,
     /// Heartbeat period while idle, milliseconds (a heartbeat also follows every frame)
     /// [default: 100]
     #[arg(long)]
@@ -161,6 +165,7 @@ impl Settings {
             mekf_sigma_q: self.mekf_sigma_q.or(lower.mekf_sigma_q),
             mekf_tau: self.mekf_tau.or(lower.mekf_tau),
             mekf_horizon: self.mekf_horizon.or(lower.mekf_horizon),
+            mekf_relinearize: self.mekf_relinearize.or(lower.mekf_relinearize),
             heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
             poll_ms: self.poll_ms.or(lower.poll_ms),
             cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
@@ -210,6 +215,7 @@ impl ServiceConfig {
             sigma_q: s.mekf_sigma_q.unwrap_or(m.sigma_q),
             tau: s.mekf_tau.unwrap_or(m.tau),
             horizon: s.mekf_horizon.unwrap_or(m.horizon),
+            relinearize: s.mekf_relinearize.unwrap_or(m.relinearize),
         };
         let adapt = s.adapt.unwrap_or(false);
         anyhow::ensure!(

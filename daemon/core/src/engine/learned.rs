@@ -158,7 +158,8 @@ impl HatnPredictor {
             let state = scratch
                 .adaptation
                 .get_or_insert_with(|| VehicleAdaptation::new(&self.base_layer, cfg));
-            state.observe(map, frame, track.points[n - 1].pos);
+            let (edn, net) = (&self.model.edn, &mut scratch.net);
+            state.observe(map, edn, net, frame, track.points[n - 1].pos);
         }
         let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
         let w = Window {

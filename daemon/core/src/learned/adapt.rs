@@ -1,14 +1,17 @@
 //! Online adaptation of one vehicle's EDN output layer by the modified extended Kalman filter
 //! MEKF_λ (the paper's Appendix C, Algorithm 1, as the reference MEKF_MAME implements it).
 //!
-//! At each perception step, the first τ positions predicted τ steps ago are compared with the τ
-//! positions observed since (in that prediction's Frenet frame) and the error corrects the
-//! parameters θ of the output layer:
+//! At each perception step, the first τ positions of the prediction made τ steps ago are
+//! compared with the τ positions observed since (in that prediction's Frenet frame) and the
+//! error corrects the parameters θ of the output layer:
 //!
 //! - θ: the output layer (`[dense, 2]` weight and bias, [`super::net::OutputLayer`]), starting
 //!   at the trained values; P₀ = p0 · I, R = σ_r · I (2τ × 2τ), Q = σ_q · I.
-//! - H (2τ × n): the exact Jacobian of those τ positions with respect to θ at the time of the
-//!   prediction ([`super::net::Edn::decode_with_jacobian`]).
+//! - The predicted positions and H (2τ × n), their exact Jacobian with respect to θ: by
+//!   default re-predicted from that prediction's decoder start with the current θ
+//!   ([`MekfConfig::relinearize`], [`super::net::Edn::first_steps_from_context`]); MEKF_MAME
+//!   uses the prediction as made, with the θ of then
+//!   ([`super::net::Edn::decode_with_jacobian`]).
 //! - K = P Hᵀ (H P Hᵀ + R)⁻¹; θ += K e; P = λ⁻¹ (P − K H P + Q) (the paper prints the last
 //!   with a typo; this is the reference's form).
 //! - Guards: P is kept symmetric; a non-finite value, an error beyond [`MAX_ERROR_M`], a
@@ -22,7 +25,7 @@ use glam::DVec2;
 use hatn_types::T_F;
 use serde::{Deserialize, Serialize};
 
-use super::net::Increments;
+use super::net::{Edn, Increments, Scratch};
 use crate::frenet::Frenet;
 use crate::map::{Map, PathId};
 
@@ -52,6 +55,12 @@ pub struct MekfConfig {
     /// residual acts like an acceleration, so its error grows with the square of the horizon:
     /// this keeps it to the near future it was fitted for.
     pub horizon: usize,
+    /// Linearise each correction at the current parameters: re-predict the τ observed steps
+    /// from the stored decoder start with θ now (error and Jacobian both), instead of using the
+    /// prediction made τ steps ago with the θ of then (MEKF_MAME's way). With τ > 1 every
+    /// observation enters τ corrections; measured against the stale prediction, the later ones
+    /// re-apply what the earlier already corrected, and the filter overshoots.
+    pub relinearize: bool,
 }
 
 impl Default for MekfConfig {
@@ -60,8 +69,10 @@ impl Default for MekfConfig {
     /// layer on the same samples):
     /// - σ_r (m²): MEKF_MAME's 1 barely moves θ on millimetre errors; 1e-2 … 1e-5 cut the
     ///   0.3 s error more and more, 1e-6 overshoots (resets).
-    /// - τ: 2 beats 1 (−22 % against −7 % at 0.3 s); τ ≥ 3 reuses each observation three times
-    ///   and diverges at this σ_r (it needs σ_r ≥ 1e-4, and then gains less).
+    /// - τ: 2 beats 1 (−21 % against −7 % at 0.3 s) and 3 (−15 %); ADE 1 (the re-predicted
+    ///   past) keeps falling with τ, the paper's trade-off.
+    /// - relinearize: linearised at the prediction's parameters (MEKF_MAME), τ ≥ 3 diverges
+    ///   (+216 % at τ = 3, σ_r 1e-5); at the current ones no setting swept diverged.
     /// - horizon: over all 30 steps the adapted residual acts as an acceleration and ADE at 3 s
     ///   rises 2–7 %; adapting the first 3 steps keeps the 0.3 s gain and leaves 3 s unchanged.
     fn default() -> Self {
@@ -72,6 +83,7 @@ impl Default for MekfConfig {
             sigma_q: 0.0,
             tau: 2,
             horizon: 3,
+            relinearize: true,
         }
     }
 }
@@ -368,6 +380,8 @@ pub struct VehicleAdaptation {
     /// Ring of the last τ observed positions (slot = frame mod τ).
     observed: Vec<Option<(i64, DVec2)>>,
     error: [f32; 2 * MAX_TAU],
+    /// The corrected prediction's first τ positions (relative Frenet, interleaved).
+    positions: [f32; 2 * MAX_TAU],
 }
 
 impl VehicleAdaptation {
@@ -388,6 +402,7 @@ impl VehicleAdaptation {
             pending: (0..=tau).map(|_| slot()).collect(),
             observed: vec![None; tau],
             error: [0.0; 2 * MAX_TAU],
+            positions: [0.0; 2 * MAX_TAU],
         }
         .emptied()
     }
@@ -406,6 +421,12 @@ impl VehicleAdaptation {
 
     pub fn tau(&self) -> usize {
         self.tau
+    }
+
+    /// Whether corrections re-predict the past ([`MekfConfig::relinearize`]); otherwise
+    /// [`VehicleAdaptation::record`] needs each prediction's Jacobian.
+    pub fn relinearizes(&self) -> bool {
+        self.filter.cfg.relinearize
     }
 
     /// Decoding steps that use the adapted layer ([`MekfConfig::horizon`]).
@@ -431,8 +452,17 @@ impl VehicleAdaptation {
 
     /// The position observed at `frame`: when the prediction made τ frames ago and every
     /// frame since are known, corrects the filter with their error (in that prediction's
-    /// Frenet frame on `map`). A frame that repeats or goes back forgets the memory.
-    pub fn observe(&mut self, map: &Map, frame: i64, pos: DVec2) -> Option<Correction> {
+    /// Frenet frame on `map`). A frame that repeats or goes back forgets the memory. With
+    /// [`MekfConfig::relinearize`] the τ steps are re-predicted by `edn` with the current
+    /// parameters (using `s`, whose context it overwrites).
+    pub fn observe(
+        &mut self,
+        map: &Map,
+        edn: &Edn,
+        s: &mut Scratch,
+        frame: i64,
+        pos: DVec2,
+    ) -> Option<Correction> {
         let tau = self.tau as i64;
         let newest = self.observed.iter().flatten().map(|o| o.0).max();
         if newest.is_some_and(|f| f >= frame) {
@@ -445,21 +475,48 @@ impl VehicleAdaptation {
         if pending.frame != from {
             return None;
         }
-        let line = &map.path(pending.path).line;
-        let reach = 2.0 + 8.0 * tau as f64;
-        let then = pending.then;
         for k in 1..=tau {
-            let (f, p) = self.observed[(from + k).rem_euclid(tau) as usize]?;
+            let (f, _) = self.observed[(from + k).rem_euclid(tau) as usize]?;
             if f != from + k {
                 return None;
             }
+        }
+        let (path, then) = (pending.path, pending.then);
+        let relinearize = self.filter.cfg.relinearize;
+        if relinearize {
+            let r = &pending.replay;
+            s.set_context(&r.context);
+            let mut inc: Increments = [0.0; 2 * hatn_types::T_F];
+            let (prev, goal) = (r.prev, r.goal_m);
+            edn.first_steps_from_context(prev, goal, &self.filter.theta, self.tau, s, &mut inc);
+            let (mut a, mut b) = (0.0f32, 0.0f32);
+            for k in 0..self.tau {
+                a += inc[2 * k];
+                b += inc[2 * k + 1];
+                self.positions[2 * k] = a;
+                self.positions[2 * k + 1] = b;
+            }
+        } else {
+            self.positions = pending.positions;
+        }
+        let line = &map.path(path).line;
+        let reach = 2.0 + 8.0 * tau as f64;
+        for k in 1..=tau {
+            let Some((_, p)) = self.observed[(from + k).rem_euclid(tau) as usize] else {
+                return None;
+            };
             let at = line.project_near(p, then.s - 2.0, then.s + reach);
             let i = 2 * (k - 1) as usize;
-            self.error[i] = (at.s - (then.s + f64::from(pending.positions[i]))) as f32;
-            self.error[i + 1] = (at.d - (then.d + f64::from(pending.positions[i + 1]))) as f32;
+            self.error[i] = (at.s - (then.s + f64::from(self.positions[i]))) as f32;
+            self.error[i + 1] = (at.d - (then.d + f64::from(self.positions[i + 1]))) as f32;
         }
         let m = 2 * self.tau;
-        let update = self.filter.update(&pending.jacobian, &self.error[..m]);
+        let h = if relinearize {
+            &s.jacobian[..]
+        } else {
+            &self.pending[slot].jacobian[..]
+        };
+        let update = self.filter.update(h, &self.error[..m]);
         if update == Update::Reset {
             self.clear_memory();
         }
@@ -469,9 +526,9 @@ impl VehicleAdaptation {
         })
     }
 
-    /// Remembers the prediction made at `frame` from `then` on `path`: its increments and the
-    /// Jacobian of its first τ positions ([`super::net::Scratch::jacobian`]), and where its
-    /// decoder started.
+    /// Remembers the prediction made at `frame` from `then` on `path`: its increments, the
+    /// Jacobian of its first τ positions ([`super::net::Scratch::jacobian`]; needed unless the
+    /// filter relinearises) and where its decoder started.
     #[allow(clippy::too_many_arguments)]
     pub fn record(
         &mut self,
@@ -479,14 +536,14 @@ impl VehicleAdaptation {
         path: PathId,
         then: Frenet,
         increments: &Increments,
-        jacobian: &[f32],
+        jacobian: Option<&[f32]>,
         context: &[f32],
         prev: [f32; 2],
         goal_m: f32,
     ) {
         let slot = frame.rem_euclid(self.tau as i64 + 1) as usize;
         let p = &mut self.pending[slot];
-        if jacobian.len() != p.jacobian.len() {
+        if jacobian.is_some_and(|j| j.len() != p.jacobian.len()) {
             p.frame = i64::MIN;
             return;
         }
@@ -500,7 +557,9 @@ impl VehicleAdaptation {
             p.positions[2 * k] = s;
             p.positions[2 * k + 1] = d;
         }
-        p.jacobian.copy_from_slice(jacobian);
+        if let Some(j) = jacobian {
+            p.jacobian.copy_from_slice(j);
+        }
         p.replay.context.clear();
         p.replay.context.extend_from_slice(context);
         p.replay.prev = prev;
@@ -551,6 +610,7 @@ mod tests {
             sigma_q: 0.0,
             tau: 1,
             horizon: T_F,
+            relinearize: false,
         };
         let mut f = Mekf::new(&start, cfg);
         let y = |theta: &[f32], a: &[f32]| -> [f32; 2] {
@@ -603,6 +663,7 @@ mod tests {
             sigma_q: 0.0,
             tau: 3,
             horizon: T_F,
+            relinearize: false,
         };
         let mut f = Mekf::new(&start, cfg);
         let mut s = Scratch::default();
@@ -677,6 +738,9 @@ mod tests {
             ..MekfConfig::default()
         };
         let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
+        // Unused by this filter (it does not relinearise), but `observe` takes them.
+        let (edn, _) = crate::learned::net::random_edn(4, dense, 1);
+        let mut scratch = crate::learned::net::Scratch::default();
         // Predicts 1 m per frame along the road; the vehicle drives 1.02 m per frame.
         let mut inc = [0.0f32; 2 * T_F];
         for k in 0..T_F {
@@ -685,10 +749,19 @@ mod tests {
         let jacobian = layer_jacobian(&[0.5; 4]);
         let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
         let pos = |frame: i64| v(10.0 + 1.02 * frame as f64, 0.0);
-        let step = |a: &mut VehicleAdaptation, frame: i64| {
-            let c = a.observe(&map, frame, pos(frame));
+        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
+            let c = a.observe(&map, &edn, &mut scratch, frame, pos(frame));
             let now = line.project(pos(frame));
-            a.record(frame, 0, now, &inc, &jacobian, &[0.0; 4], [1.0, 0.0], 30.0);
+            a.record(
+                frame,
+                0,
+                now,
+                &inc,
+                Some(&jacobian),
+                &[0.0; 4],
+                [1.0, 0.0],
+                30.0,
+            );
             c.map(|c| c.frame)
         };
         assert_eq!(step(&mut a, 0), None);

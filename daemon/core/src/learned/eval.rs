@@ -195,7 +195,7 @@ pub fn score_adaptation(
         for current in T_H - 1..n {
             let point = &track.points[current];
             let corrected = state
-                .observe(map, point.frame, point.pos)
+                .observe(map, &model.edn, &mut s, point.frame, point.pos)
                 .filter(|c| c.update == Update::Adapted);
             let w = Window { track: ti, current };
             let Some(scene) = build_scene(routing, w, scene_cfg) else {

@@ -146,12 +146,20 @@ pub fn learned_modes(
             let mut inc: Increments = [0.0; 2 * T_F];
             let (tau, steps) = (a.state.tau(), a.state.horizon());
             let theta = Some(a.state.theta());
-            model
-                .edn
-                .decode_with_jacobian(x.edn, mean, theta, steps, tau, s, &mut inc);
+            let relinearize = a.state.relinearizes();
+            if relinearize {
+                model
+                    .edn
+                    .decode_adapted(x.edn, mean, theta, steps, s, &mut inc);
+            } else {
+                model
+                    .edn
+                    .decode_with_jacobian(x.edn, mean, theta, steps, tau, s, &mut inc);
+            }
             let last = (T_H - 1) * EDN_IN;
             let prev = [x.edn[last], x.edn[last + 1]];
-            let (jac, ctx) = (&s.jacobian, s.context());
+            let jac = (!relinearize).then_some(&s.jacobian[..]);
+            let ctx = s.context();
             a.state
                 .record(a.frame, x.path, x.now, &inc, jac, ctx, prev, mean);
             LearnedMode {

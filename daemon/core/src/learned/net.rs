@@ -485,7 +485,7 @@ impl Edn {
     ) {
         let last = (T_H - 1) * EDN_IN;
         let prev = [history[last], history[last + 1]];
-        self.decode_steps(prev, goal_m, output, adapted_steps, 0, s, out);
+        self.decode_steps(prev, goal_m, output, adapted_steps, 0, T_F, s, out);
     }
 
     /// [`Edn::decode_adapted`] that also leaves in `s.jacobian` the exact Jacobian of the first
@@ -507,7 +507,16 @@ impl Edn {
         let last = (T_H - 1) * EDN_IN;
         let prev = [history[last], history[last + 1]];
         let tau = tau.clamp(1, T_F);
-        self.decode_steps(prev, goal_m, output, adapted_steps.max(tau), tau, s, out);
+        self.decode_steps(
+            prev,
+            goal_m,
+            output,
+            adapted_steps.max(tau),
+            tau,
+            T_F,
+            s,
+            out,
+        );
     }
 
     /// Decodes from the context in `s.context` and the current increment `prev`; with
@@ -526,7 +535,23 @@ impl Edn {
         s: &mut Scratch,
         out: &mut Increments,
     ) {
-        self.decode_steps(prev, goal_m, output, adapted_steps, 0, s, out);
+        self.decode_steps(prev, goal_m, output, adapted_steps, 0, T_F, s, out);
+    }
+
+    /// The first `tau` steps only of [`Edn::decode_from_context`] with the adapted layer
+    /// `output`, and their Jacobian in `s.jacobian` (see [`Edn::decode_with_jacobian`]): the
+    /// correction's re-prediction of the past.
+    pub fn first_steps_from_context(
+        &self,
+        prev: [f32; 2],
+        goal_m: f32,
+        output: &[f32],
+        tau: usize,
+        s: &mut Scratch,
+        out: &mut Increments,
+    ) {
+        let tau = tau.clamp(1, T_F);
+        self.decode_steps(prev, goal_m, Some(output), tau, tau, tau, s, out);
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -537,6 +562,7 @@ impl Edn {
         output: Option<&[f32]>,
         adapted_steps: usize,
         tau: usize,
+        steps: usize,
         s: &mut Scratch,
         out: &mut Increments,
     ) {
@@ -556,7 +582,7 @@ impl Edn {
             s.jacobian.clear();
             s.jacobian.resize(2 * tau * n_theta, 0.0);
         }
-        for k in 0..T_F {
+        for k in 0..steps.min(T_F) {
             let step = if self.time_input {
                 (k + 1) as f32 / T_F as f32
             } else {

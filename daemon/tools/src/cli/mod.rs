@@ -80,6 +80,10 @@ pub struct MekfArgs {
     /// Decoding steps that use the adapted layer (tau to 30; the trained layer after them).
     #[arg(long, default_value_t = MekfConfig::default().horizon)]
     pub mekf_horizon: usize,
+    /// Linearise each correction at the current parameters (re-predict the past).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL",
+          default_value_t = MekfConfig::default().relinearize)]
+    pub mekf_relinearize: bool,
 }
 
 impl MekfArgs {
@@ -91,6 +95,7 @@ impl MekfArgs {
             sigma_q: self.mekf_sigma_q,
             tau: self.mekf_tau,
             horizon: self.mekf_horizon,
+            relinearize: self.mekf_relinearize,
         };
         c.validate()?;
         Ok(c)
