@@ -502,9 +502,7 @@ impl VehicleAdaptation {
         let line = &map.path(path).line;
         let reach = 2.0 + 8.0 * tau as f64;
         for k in 1..=tau {
-            let Some((_, p)) = self.observed[(from + k).rem_euclid(tau) as usize] else {
-                return None;
-            };
+            let (_, p) = self.observed[(from + k).rem_euclid(tau) as usize]?;
             let at = line.project_near(p, then.s - 2.0, then.s + reach);
             let i = 2 * (k - 1) as usize;
             self.error[i] = (at.s - (then.s + f64::from(self.positions[i]))) as f32;
