@@ -71,7 +71,9 @@ pub struct EdnConfig {
     /// Extra training weight of the near horizon: step k (1-based) of the loss weighs
     /// `1 + near_weight / k` (normalised to a mean of 1). The decoder is autoregressive, so
     /// with equal weights its first outputs are tuned for the far steps they feed; this
-    /// buys back the first tenths of a second. 0: plain mean displacement.
+    /// buys back the first tenths of a second. 0: plain mean displacement (and what a config
+    /// without the key means). On MA 000–011 / 012–015, 0 → 10 → 30 gave ADE 0.3 s 0.0065 →
+    /// 0.0057 → 0.0055 m and ADE 3 s 0.430 → 0.421 → 0.421 m.
     #[serde(default)]
     pub near_weight: f64,
 }
@@ -125,7 +127,7 @@ impl Default for HatnConfig {
                 rnn_hidden: 64,
                 dense: 64,
                 intention: IntentionSignal::GoalTime,
-                near_weight: 0.0,
+                near_weight: 30.0,
             },
             train: TrainConfig {
                 seed: 1,
