@@ -145,12 +145,29 @@ pub fn speed(
                 let state = &mut states[v];
                 fast.sgn.forward(sgn, &mut s, &mut intention);
                 fast.edn.encode(edn, &mut s);
-                let theta = Some(state.theta());
                 let (horizon, tau) = (state.horizon(), state.tau());
                 let goal = intention.goal_mean_m();
-                fast.edn
-                    .decode_with_jacobian(edn, goal, theta, horizon, tau, &mut s, &mut inc);
-                // The correction of this step (what `observe` runs once τ frames are in).
+                let theta = state.theta();
+                if state.relinearizes() {
+                    // The prediction, then the correction's re-prediction of τ steps with
+                    // their Jacobian (what `observe` runs once τ frames are in).
+                    fast.edn
+                        .decode_adapted(edn, goal, Some(theta), horizon, &mut s, &mut inc);
+                    let last = (T_H - 1) * EDN_IN;
+                    let prev = [edn[last], edn[last + 1]];
+                    fast.edn
+                        .first_steps_from_context(prev, goal, theta, tau, &mut s, &mut inc);
+                } else {
+                    fast.edn.decode_with_jacobian(
+                        edn,
+                        goal,
+                        Some(theta),
+                        horizon,
+                        tau,
+                        &mut s,
+                        &mut inc,
+                    );
+                }
                 state.filter.update(&s.jacobian, &error);
             }
         });
