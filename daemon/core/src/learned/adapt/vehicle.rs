@@ -1,0 +1,316 @@
+//! One vehicle's adaptation state: its filter and the memory of its last τ predictions and
+//! observations, keyed by perception frame.
+
+use glam::DVec2;
+
+use super::{MAX_TAU, Mekf, MekfConfig, Update};
+use crate::frenet::Frenet;
+use crate::learned::net::{Edn, Increments, Scratch};
+use crate::map::{Map, PathId};
+
+/// A prediction waiting for its τ observations.
+#[derive(Debug, Clone)]
+struct Pending {
+    frame: i64,
+    path: PathId,
+    then: Frenet,
+    /// First τ positions relative to `then` (Frenet `(s, d)`, interleaved).
+    positions: [f32; 2 * MAX_TAU],
+    /// Their Jacobian, `2τ × n`.
+    jacobian: Vec<f32>,
+    /// What re-decoding this prediction with later parameters needs (ADE 1 and 3).
+    replay: Replay,
+}
+
+/// The decoder's starting point of a prediction: its context, current increment and goal.
+#[derive(Debug, Clone, Default)]
+pub struct Replay {
+    pub context: Vec<f32>,
+    pub prev: [f32; 2],
+    pub goal_m: f32,
+}
+
+/// One correction: the frame of the prediction it corrected (τ frames ago; for the paper's
+/// ADE 1 and 3) and what the filter did.
+#[derive(Debug, Clone, Copy)]
+pub struct Correction {
+    pub frame: i64,
+    pub update: Update,
+}
+
+/// One vehicle's adaptation state: its filter, the predictions of its last τ frames, and the
+/// positions observed since. Sized once; [`VehicleAdaptation::reset`] keeps its buffers.
+#[derive(Debug, Clone)]
+pub struct VehicleAdaptation {
+    pub filter: Mekf,
+    tau: usize,
+    /// Ring of the last τ + 1 predictions (slot = frame mod (τ + 1)); `frame` `i64::MIN` when
+    /// empty.
+    pending: Vec<Pending>,
+    /// Ring of the last τ observed positions (slot = frame mod τ).
+    observed: Vec<Option<(i64, DVec2)>>,
+    error: [f32; 2 * MAX_TAU],
+    /// The corrected prediction's first τ positions (relative Frenet, interleaved).
+    positions: [f32; 2 * MAX_TAU],
+}
+
+impl VehicleAdaptation {
+    pub fn new(base: &[f32], cfg: MekfConfig) -> Self {
+        let tau = cfg.tau.clamp(1, MAX_TAU);
+        let n = base.len();
+        let slot = || Pending {
+            frame: i64::MIN,
+            path: 0,
+            then: Frenet::default(),
+            positions: [0.0; 2 * MAX_TAU],
+            jacobian: vec![0.0; 2 * tau * n],
+            replay: Replay::default(),
+        };
+        Self {
+            filter: Mekf::new(base, cfg),
+            tau,
+            pending: (0..=tau).map(|_| slot()).collect(),
+            observed: vec![None; tau],
+            error: [0.0; 2 * MAX_TAU],
+            positions: [0.0; 2 * MAX_TAU],
+        }
+        .emptied()
+    }
+
+    fn emptied(mut self) -> Self {
+        self.clear_memory();
+        self
+    }
+
+    fn clear_memory(&mut self) {
+        for p in &mut self.pending {
+            p.frame = i64::MIN;
+        }
+        self.observed.fill(None);
+    }
+
+    pub fn tau(&self) -> usize {
+        self.tau
+    }
+
+    /// Whether corrections re-predict the past ([`MekfConfig::relinearize`]); otherwise
+    /// [`VehicleAdaptation::record`] needs each prediction's Jacobian.
+    pub fn relinearizes(&self) -> bool {
+        self.filter.config().relinearize
+    }
+
+    /// Decoding steps that use the adapted layer ([`MekfConfig::horizon`]).
+    pub fn horizon(&self) -> usize {
+        self.filter.config().horizon
+    }
+
+    /// Back to the trained layer, forgetting every prediction and observation.
+    pub fn reset(&mut self) {
+        self.filter.reset();
+        self.clear_memory();
+    }
+
+    /// The parameters to predict with now.
+    pub fn theta(&self) -> &[f32] {
+        &self.filter.theta
+    }
+
+    /// Whether the parameters have moved from the trained ones since the last reset.
+    pub fn adapted(&self) -> bool {
+        self.filter.updates > 0
+    }
+
+    /// The position observed at `frame`: when the prediction made τ frames ago and every
+    /// frame since are known, corrects the filter with their error (in that prediction's
+    /// Frenet frame on `map`). A frame that repeats or goes back forgets the memory. With
+    /// [`MekfConfig::relinearize`] the τ steps are re-predicted by `edn` with the current
+    /// parameters (using `s`, whose context it overwrites).
+    pub fn observe(
+        &mut self,
+        map: &Map,
+        edn: &Edn,
+        s: &mut Scratch,
+        frame: i64,
+        pos: DVec2,
+    ) -> Option<Correction> {
+        let tau = self.tau as i64;
+        let newest = self.observed.iter().flatten().map(|o| o.0).max();
+        if newest.is_some_and(|f| f >= frame) {
+            self.clear_memory();
+        }
+        self.observed[frame.rem_euclid(tau) as usize] = Some((frame, pos));
+        let from = frame - tau;
+        let slot = from.rem_euclid(tau + 1) as usize;
+        let pending = &self.pending[slot];
+        if pending.frame != from {
+            return None;
+        }
+        for k in 1..=tau {
+            let (f, _) = self.observed[(from + k).rem_euclid(tau) as usize]?;
+            if f != from + k {
+                return None;
+            }
+        }
+        let (path, then) = (pending.path, pending.then);
+        let relinearize = self.filter.config().relinearize;
+        if relinearize {
+            let r = &pending.replay;
+            s.set_context(&r.context);
+            let mut inc: Increments = [0.0; 2 * hatn_types::T_F];
+            let (prev, goal) = (r.prev, r.goal_m);
+            edn.first_steps_from_context(prev, goal, &self.filter.theta, self.tau, s, &mut inc);
+            let (mut a, mut b) = (0.0f32, 0.0f32);
+            for k in 0..self.tau {
+                a += inc[2 * k];
+                b += inc[2 * k + 1];
+                self.positions[2 * k] = a;
+                self.positions[2 * k + 1] = b;
+            }
+        } else {
+            self.positions = pending.positions;
+        }
+        let line = &map.path(path).line;
+        let reach = 2.0 + 8.0 * tau as f64;
+        for k in 1..=tau {
+            let (_, p) = self.observed[(from + k).rem_euclid(tau) as usize]?;
+            let at = line.project_near(p, then.s - 2.0, then.s + reach);
+            let i = 2 * (k - 1) as usize;
+            self.error[i] = (at.s - (then.s + f64::from(self.positions[i]))) as f32;
+            self.error[i + 1] = (at.d - (then.d + f64::from(self.positions[i + 1]))) as f32;
+        }
+        let m = 2 * self.tau;
+        let h = if relinearize {
+            &s.jacobian[..]
+        } else {
+            &self.pending[slot].jacobian[..]
+        };
+        let update = self.filter.update(h, &self.error[..m]);
+        if update == Update::Reset {
+            self.clear_memory();
+        }
+        Some(Correction {
+            frame: from,
+            update,
+        })
+    }
+
+    /// Remembers the prediction made at `frame` from `then` on `path`: its increments, the
+    /// Jacobian of its first τ positions ([`crate::learned::net::Scratch::jacobian`]; needed unless the
+    /// filter relinearises) and where its decoder started.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &mut self,
+        frame: i64,
+        path: PathId,
+        then: Frenet,
+        increments: &Increments,
+        jacobian: Option<&[f32]>,
+        context: &[f32],
+        prev: [f32; 2],
+        goal_m: f32,
+    ) {
+        let slot = frame.rem_euclid(self.tau as i64 + 1) as usize;
+        let p = &mut self.pending[slot];
+        if jacobian.is_some_and(|j| j.len() != p.jacobian.len()) {
+            p.frame = i64::MIN;
+            return;
+        }
+        p.frame = frame;
+        p.path = path;
+        p.then = then;
+        let (mut s, mut d) = (0.0f32, 0.0f32);
+        for k in 0..self.tau {
+            s += increments[2 * k];
+            d += increments[2 * k + 1];
+            p.positions[2 * k] = s;
+            p.positions[2 * k + 1] = d;
+        }
+        if let Some(j) = jacobian {
+            p.jacobian.copy_from_slice(j);
+        }
+        p.replay.context.clear();
+        p.replay.context.extend_from_slice(context);
+        p.replay.prev = prev;
+        p.replay.goal_m = goal_m;
+    }
+
+    /// Where the prediction made at `frame` started, while it is remembered.
+    pub fn replay_of(&self, frame: i64) -> Option<(PathId, Frenet, &Replay)> {
+        let slot = frame.rem_euclid(self.tau as i64 + 1) as usize;
+        let p = &self.pending[slot];
+        (p.frame == frame).then_some((p.path, p.then, &p.replay))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learned::adapt::test_support::layer_jacobian;
+    use hatn_types::T_F;
+
+    /// Perception that pauses, repeats and jumps: a correction needs the prediction made τ
+    /// frames before and every frame since; a gap only skips corrections, a repeated or earlier
+    /// frame forgets the memory rather than mixing steps.
+    #[test]
+    fn corrections_follow_the_perception_clock() {
+        use crate::data::test_map::{osm, v};
+        use crate::map::Map;
+        let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
+            .expect("a straight road");
+        let line = &map.path(0).line;
+        let dense = 4;
+        let n = 2 * dense + 2;
+        let cfg = MekfConfig {
+            tau: 2,
+            horizon: 3,
+            ..MekfConfig::default()
+        };
+        let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
+        // Unused by this filter (it does not relinearise), but `observe` takes them.
+        let (edn, _) = crate::learned::net::random_edn(4, dense, 1);
+        let mut scratch = crate::learned::net::Scratch::default();
+        // Predicts 1 m per frame along the road; the vehicle drives 1.02 m per frame.
+        let mut inc = [0.0f32; 2 * T_F];
+        for k in 0..T_F {
+            inc[2 * k] = 1.0;
+        }
+        let jacobian = layer_jacobian(&[0.5; 4]);
+        let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
+        let pos = |frame: i64| v(10.0 + 1.02 * frame as f64, 0.0);
+        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
+            let c = a.observe(&map, &edn, &mut scratch, frame, pos(frame));
+            let now = line.project(pos(frame));
+            a.record(
+                frame,
+                0,
+                now,
+                &inc,
+                Some(&jacobian),
+                &[0.0; 4],
+                [1.0, 0.0],
+                30.0,
+            );
+            c.map(|c| c.frame)
+        };
+        assert_eq!(step(&mut a, 0), None);
+        assert_eq!(step(&mut a, 1), None);
+        assert_eq!(step(&mut a, 2), Some(0));
+        assert_eq!(step(&mut a, 3), Some(1));
+        assert!(a.adapted() && a.theta() != [0.1; 10]);
+        // Frame 4 is lost: frames 5 and 6 each miss one of their two observations.
+        assert_eq!(step(&mut a, 5), None);
+        assert_eq!(step(&mut a, 6), None);
+        assert_eq!(step(&mut a, 7), Some(5));
+        // A repeated frame, then one from the past: the memory is forgotten each time.
+        assert_eq!(step(&mut a, 7), None);
+        assert_eq!(step(&mut a, 8), None);
+        assert_eq!(step(&mut a, 4), None);
+        assert_eq!(step(&mut a, 5), None);
+        assert_eq!(step(&mut a, 6), Some(4));
+        let updates = a.filter.updates;
+        assert_eq!(updates, 4);
+        a.reset();
+        assert!(!a.adapted() && a.theta() == [0.1; 10]);
+        assert_eq!(step(&mut a, 100), None);
+    }
+}
