@@ -1,6 +1,7 @@
 //! The MEKF_λ of one vehicle's output layer (see the module above for the update it runs).
 
 use super::{MAX_DRIFT, MAX_ERROR_M, MAX_TAU, MekfConfig};
+use crate::baselines::linalg::{cholesky, cholesky_solve};
 
 /// One vehicle's filter.
 #[derive(Debug, Clone)]
@@ -127,7 +128,7 @@ impl Mekf {
                 s[b * m + a] = v;
             }
         }
-        if !cholesky_in_place(s, m) {
+        if cholesky(s, m).is_err() {
             self.reset();
             return Update::Reset;
         }
@@ -135,7 +136,7 @@ impl Mekf {
         for r in 0..n {
             let k = &mut self.k[r * m..(r + 1) * m];
             k.copy_from_slice(&self.pht[r * m..(r + 1) * m]);
-            cholesky_solve(s, m, k);
+            cholesky_solve(s, m, k, 1);
         }
         // θ += K e; P = λ⁻¹ (P − K (P Hᵀ)ᵀ + Q).
         let inv_lambda = 1.0 / f64::from(self.cfg.lambda);
@@ -170,48 +171,6 @@ impl Mekf {
         self.updates += 1;
         self.corrections += 1;
         Update::Adapted
-    }
-}
-
-/// Cholesky factor (lower) of the symmetric `m × m` matrix `a`, in place; `false` when it is not
-/// positive definite.
-fn cholesky_in_place(a: &mut [f64], m: usize) -> bool {
-    for j in 0..m {
-        let mut d = a[j * m + j];
-        for k in 0..j {
-            d -= a[j * m + k] * a[j * m + k];
-        }
-        if !(d.is_finite() && d > 0.0) {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * m + j] = d;
-        for i in j + 1..m {
-            let mut v = a[i * m + j];
-            for k in 0..j {
-                v -= a[i * m + k] * a[j * m + k];
-            }
-            a[i * m + j] = v / d;
-        }
-    }
-    true
-}
-
-/// Solves `L Lᵀ x = b` in place with the factor of [`cholesky_in_place`].
-fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
-    for i in 0..m {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[i * m + k] * b[k];
-        }
-        b[i] = v / l[i * m + i];
-    }
-    for i in (0..m).rev() {
-        let mut v = b[i];
-        for k in i + 1..m {
-            v -= l[k * m + i] * b[k];
-        }
-        b[i] = v / l[i * m + i];
     }
 }
 
