@@ -170,10 +170,10 @@ impl HatnPredictor {
         let graph = SemanticGraph::from_scene(&scene, &routing);
         let mut modes = ModeSet::default();
         let (routes, net) = (&mut scratch.routes, &mut scratch.net);
+        // A slot has adaptation state only when adaptation is on.
         let adapting = scratch
             .adaptation
             .as_mut()
-            .filter(|_| self.adapt.is_some())
             .map(|state| Adapting { state, frame });
         scene_modes(
             &self.model,

@@ -241,12 +241,12 @@ pub fn score_adaptation(
             paper[1][1].add(&adapted[..tau], &truth[..tau]);
             paper[3][0].add(&base, &truth);
             paper[3][1].add(&adapted, &truth);
-            let theta = state.theta().to_vec();
+            let theta = state.theta();
             if let Some(old) = corrected.and_then(|c| state.replay_of(c.frame)) {
                 let from = current - tau;
                 let past = truth_after(track, from);
                 let old_base = redecode(model, map, old, None, &mut s);
-                let old_adapted = redecode(model, map, old, Some((&theta, mekf.horizon)), &mut s);
+                let old_adapted = redecode(model, map, old, Some((theta, mekf.horizon)), &mut s);
                 let k = tau.min(past.len());
                 paper[0][0].add(&old_base[..k], &past[..k]);
                 paper[0][1].add(&old_adapted[..k], &past[..k]);
