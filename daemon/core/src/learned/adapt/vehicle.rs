@@ -159,13 +159,7 @@ impl VehicleAdaptation {
             let mut inc: Increments = [0.0; 2 * hatn_types::T_F];
             let (prev, goal) = (r.prev, r.goal_m);
             edn.first_steps_from_context(prev, goal, &self.filter.theta, self.tau, s, &mut inc);
-            let (mut a, mut b) = (0.0f32, 0.0f32);
-            for k in 0..self.tau {
-                a += inc[2 * k];
-                b += inc[2 * k + 1];
-                self.positions[2 * k] = a;
-                self.positions[2 * k + 1] = b;
-            }
+            running_positions(&inc, self.tau, &mut self.positions);
         } else {
             self.positions = pending.positions;
         }
@@ -218,13 +212,7 @@ impl VehicleAdaptation {
         p.frame = frame;
         p.path = path;
         p.then = then;
-        let (mut s, mut d) = (0.0f32, 0.0f32);
-        for k in 0..self.tau {
-            s += increments[2 * k];
-            d += increments[2 * k + 1];
-            p.positions[2 * k] = s;
-            p.positions[2 * k + 1] = d;
-        }
+        running_positions(increments, self.tau, &mut p.positions);
         if let Some(j) = jacobian {
             p.jacobian.copy_from_slice(j);
         }
@@ -239,6 +227,18 @@ impl VehicleAdaptation {
         let slot = frame.rem_euclid(self.tau as i64 + 1) as usize;
         let p = &self.pending[slot];
         (p.frame == frame).then_some((p.path, p.then, &p.replay))
+    }
+}
+
+/// The first `tau` positions (relative Frenet `(s, d)`, interleaved) of a prediction: the
+/// running sums of its increments.
+fn running_positions(increments: &Increments, tau: usize, out: &mut [f32; 2 * MAX_TAU]) {
+    let (mut s, mut d) = (0.0f32, 0.0f32);
+    for k in 0..tau {
+        s += increments[2 * k];
+        d += increments[2 * k + 1];
+        out[2 * k] = s;
+        out[2 * k + 1] = d;
     }
 }
 
