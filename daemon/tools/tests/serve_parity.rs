@@ -16,8 +16,8 @@ use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
+use hatn_types::{AgentPrediction, T_F, status};
 use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
-use hatn_types::{T_F, status};
 
 fn builtin_model() -> LearnedModel {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/sim-intersection");
@@ -82,6 +82,42 @@ fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Serves `rec` through `engine` and compares mode 0 of every agent that has an offline
+/// trajectory (it must be served by the model) with it; `each` sees every served agent first,
+/// told whether it has one. Every offline sample must be served. Returns the largest
+/// difference (m).
+fn worst_difference<P: Predictor>(
+    engine: &mut Engine<P>,
+    rec: &Recording,
+    offline: &HashMap<(u32, i64), Trajectory>,
+    mut each: impl FnMut(&AgentPrediction, bool),
+) -> f64 {
+    let (mut compared, mut worst) = (0usize, 0.0f64);
+    serve_frames(engine, rec, |f, frame| {
+        for a in frame.agents() {
+            let truth = offline.get(&(a.track_id, f));
+            each(a, truth.is_some());
+            let Some(truth) = truth else {
+                continue;
+            };
+            assert!(
+                a.status & status::MODEL != 0,
+                "track {} frame {f}: not served by the model (status {:#x})",
+                a.track_id,
+                a.status
+            );
+            worst = worst.max(distance(&a.modes()[0].points, truth));
+            compared += 1;
+        }
+    });
+    assert_eq!(
+        compared,
+        offline.len(),
+        "every offline sample served online"
+    );
+    worst
+}
+
 /// With online adaptation, the engine serves each vehicle what `hatn eval --adapt --route
 /// inferred` predicts for it (each vehicle's filter fed the same observations in the same
 /// order), flags it ADAPTED, and the adapted trajectories differ from the trained ones.
@@ -127,29 +163,17 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     };
     let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
-    let (mut compared, mut flagged, mut worst) = (0usize, 0usize, 0.0f64);
-    serve_frames(&mut engine, &rec, |f, frame| {
-        for a in frame.agents() {
-            assert!(
-                a.modes()
-                    .iter()
-                    .all(|m| m.points.iter().flatten().all(|v| v.is_finite())),
-                "a non-finite served position"
-            );
-            let Some(truth) = offline.get(&(a.track_id, f)) else {
-                continue;
-            };
-            assert!(a.status & status::MODEL != 0, "not served by the model");
-            flagged += usize::from(a.status & status::ADAPTED != 0);
-            worst = worst.max(distance(&a.modes()[0].points, truth));
-            compared += 1;
-        }
+    let mut flagged = 0usize;
+    let worst = worst_difference(&mut engine, &rec, &offline, |a, scored| {
+        assert!(
+            a.modes()
+                .iter()
+                .all(|m| m.points.iter().flatten().all(|v| v.is_finite())),
+            "a non-finite served position"
+        );
+        flagged += usize::from(scored && a.status & status::ADAPTED != 0);
     });
-    assert_eq!(
-        compared,
-        offline.len(),
-        "every offline sample served online"
-    );
+    let compared = offline.len();
     assert!(
         flagged * 10 >= compared * 9,
         "{flagged} of {compared} flagged ADAPTED"
@@ -195,31 +219,13 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
     };
     let predictor = HatnPredictor::new(model.clone(), PathCv::default());
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
-    let (mut compared, mut worst) = (0usize, 0.0f64);
-    serve_frames(&mut engine, rec, |f, frame| {
-        for a in frame.agents() {
-            let Some(truth) = offline.get(&(a.track_id, f)) else {
-                continue;
-            };
-            assert!(
-                a.status & status::MODEL != 0,
-                "track {} frame {f}: not served by the model (status {:#x})",
-                a.track_id,
-                a.status
-            );
-            assert!(
-                a.status & status::ADAPTED == 0,
-                "adapted without adaptation"
-            );
-            worst = worst.max(distance(&a.modes()[0].points, truth));
-            compared += 1;
-        }
+    let worst = worst_difference(&mut engine, rec, &offline, |a, _| {
+        assert!(
+            a.status & status::ADAPTED == 0,
+            "adapted without adaptation"
+        );
     });
-    assert_eq!(
-        compared,
-        offline.len(),
-        "every offline sample served online"
-    );
+    let compared = offline.len();
     // Served positions are f32 map coordinates: tens of micrometres of rounding at most.
     assert!(
         worst < 5e-4,
