@@ -34,6 +34,28 @@ pub struct Polyline {
     points: Vec<DVec2>,
     s: Vec<f64>,
     normals: Vec<DVec2>,
+    /// A circle holding each run of [`CHUNK`] segments (centre, radius): a projection skips
+    /// the runs that cannot hold a nearer foot point than the best one found.
+    chunks: Vec<(DVec2, f64)>,
+}
+
+/// Segments per bounding circle of [`Polyline::chunks`].
+const CHUNK: usize = 16;
+
+/// The bounding circles of `points`' segments, [`CHUNK`] at a time.
+fn chunk_bounds(points: &[DVec2]) -> Vec<(DVec2, f64)> {
+    let segments = points.len().saturating_sub(1);
+    (0..segments.div_ceil(CHUNK))
+        .map(|c| {
+            let run = &points[c * CHUNK..=((c + 1) * CHUNK).min(segments)];
+            let (lo, hi) = run
+                .iter()
+                .fold((run[0], run[0]), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+            let centre = (lo + hi) * 0.5;
+            let radius = run.iter().map(|p| p.distance(centre)).fold(0.0, f64::max);
+            (centre, radius)
+        })
+        .collect()
 }
 
 /// Points closer than this are merged; zero-length segments have no direction.
@@ -89,7 +111,13 @@ impl Polyline {
             });
         }
         normals.push(seg_normal(n - 2));
-        Some(Self { points, s, normals })
+        let chunks = chunk_bounds(&points);
+        Some(Self {
+            points,
+            s,
+            normals,
+            chunks,
+        })
     }
 
     /// Resamples a raw polyline at (at most) `step` metres, keeping the original vertices'
@@ -234,7 +262,9 @@ impl Polyline {
 
     /// Cartesian -> Frenet: the (s, d) with the smallest |d| over all segments.
     pub fn project(&self, p: DVec2) -> Frenet {
-        self.project_in(p, 0, self.points.len() - 1)
+        let last = self.points.len() - 1;
+        self.project_in(p, 0, last, f64::INFINITY)
+            .unwrap_or_else(|| self.nearest_vertex(p, 0, last))
     }
 
     /// Cartesian -> Frenet, searching only segments that overlap `[s_min, s_max]`; keeps a
@@ -242,19 +272,78 @@ impl Polyline {
     pub fn project_near(&self, p: DVec2, s_min: f64, s_max: f64) -> Frenet {
         let first = self.segment_at(s_min);
         let last = self.segment_at(s_max) + 1;
-        self.project_in(p, first, last)
+        self.project_in(p, first, last, f64::INFINITY)
+            .unwrap_or_else(|| self.nearest_vertex(p, first, last))
     }
 
-    fn project_in(&self, p: DVec2, first_vertex: usize, last_vertex: usize) -> Frenet {
+    /// [`Self::project_near`] when its `|d|` is below `max_abs_d` and `p` is that near the
+    /// stretch; `None` (without searching the parts farther than that) when it is not: the
+    /// cheap question "is `p` on this lane?". (A point with no foot point, far along a
+    /// tangent, has a small nearest-vertex `|d|` in [`Self::project_near`] but is not near.)
+    pub fn project_near_within(
+        &self,
+        p: DVec2,
+        s_min: f64,
+        s_max: f64,
+        max_abs_d: f64,
+    ) -> Option<Frenet> {
+        let first = self.segment_at(s_min);
+        let last = self.segment_at(s_max) + 1;
+        self.project_in(p, first, last, max_abs_d)
+            .filter(|f| f.d.abs() < max_abs_d)
+    }
+
+    /// The smallest-|d| projection onto the segments from `first_vertex` to `last_vertex`
+    /// (and the straight extensions beyond the path's ends); segments that can only give
+    /// `|d| > bound` are skipped. `None` when every segment was farther than `bound`, or
+    /// (with an infinite bound) when no foot point exists, where [`Self::nearest_vertex`] is
+    /// the answer.
+    fn project_in(
+        &self,
+        p: DVec2,
+        first_vertex: usize,
+        last_vertex: usize,
+        bound: f64,
+    ) -> Option<Frenet> {
         let mut best: Option<Frenet> = None;
-        let mut consider = |f: Frenet| {
+        let consider = |best: &mut Option<Frenet>, f: Frenet| {
             if best.is_none_or(|b| f.d.abs() < b.d.abs()) {
-                best = Some(f);
+                *best = Some(f);
             }
         };
-        for i in first_vertex..last_vertex.min(self.points.len() - 1) {
-            if let Some(f) = self.project_on_segment(p, i) {
-                consider(f);
+        // Every foot point of segment i is at least |p - P(t)| from p, and |d| is at least
+        // that (the interpolated normals are no longer than 1): a run whose bounding circle
+        // is farther than the best |d| so far holds no better solution. Start from the run
+        // nearest p, so the bound bites at once; then the others in order.
+        let end = last_vertex.min(self.points.len() - 1);
+        let runs = first_vertex / CHUNK..end.div_ceil(CHUNK);
+        let lower_bound = |c: usize| {
+            let (centre, radius) = self.chunks[c];
+            p.distance(centre) - radius
+        };
+        let segments_of = |c: usize| (c * CHUNK).max(first_vertex)..((c + 1) * CHUNK).min(end);
+        let nearest = runs
+            .clone()
+            .min_by(|&a, &b| lower_bound(a).total_cmp(&lower_bound(b)));
+        let mut searched = false;
+        if let Some(c) = nearest.filter(|&c| lower_bound(c) <= bound) {
+            searched = true;
+            for i in segments_of(c) {
+                if let Some(f) = self.project_on_segment(p, i) {
+                    consider(&mut best, f);
+                }
+            }
+        }
+        for c in runs.filter(|&c| Some(c) != nearest) {
+            let beaten = best.map_or(bound, |b| b.d.abs().min(bound));
+            if lower_bound(c) > beaten {
+                continue;
+            }
+            searched = true;
+            for i in segments_of(c) {
+                if let Some(f) = self.project_on_segment(p, i) {
+                    consider(&mut best, f);
+                }
             }
         }
         // Beyond either end, the straight extension of the end segment.
@@ -262,35 +351,50 @@ impl Polyline {
         let t0 = (self.points[1] - self.points[0]).normalize();
         let a = (p - self.points[0]).dot(t0);
         if a < 0.0 && first_vertex == 0 {
-            consider(Frenet {
-                s: self.s[0] + a,
-                d: (p - self.points[0]).dot(t0.perp()),
-            });
+            consider(
+                &mut best,
+                Frenet {
+                    s: self.s[0] + a,
+                    d: (p - self.points[0]).dot(t0.perp()),
+                },
+            );
         }
         let t1 = (self.points[last] - self.points[last - 1]).normalize();
         let b = (p - self.points[last]).dot(t1);
         if b > 0.0 && last_vertex >= last {
-            consider(Frenet {
-                s: self.s[last] + b,
-                d: (p - self.points[last]).dot(t1.perp()),
-            });
+            consider(
+                &mut best,
+                Frenet {
+                    s: self.s[last] + b,
+                    d: (p - self.points[last]).dot(t1.perp()),
+                },
+            );
         }
-        // The two end-extension cases cover every point that no segment claims, except points
-        // far off the path on the inside of a bend; the nearest vertex is the honest answer there.
-        best.unwrap_or_else(|| {
-            let (i, q) = self.points[first_vertex..=last_vertex.min(last)]
-                .iter()
-                .enumerate()
-                .min_by(|x, y| x.1.distance_squared(p).total_cmp(&y.1.distance_squared(p)))
-                .map(|(i, q)| (i + first_vertex, *q))
-                .unwrap_or((0, self.points[0]));
-            let seg = i.min(last - 1);
-            let t = if seg == i { 0.0 } else { 1.0 };
-            Frenet {
-                s: self.s[i],
-                d: self.bounded_d(seg, t, (p - q).dot(self.normals[i])),
-            }
-        })
+        // Near the path but at no foot point (the inside of a bend): the nearest vertex, as
+        // when nothing is skipped.
+        if best.is_none() && searched && bound.is_finite() {
+            best = Some(self.nearest_vertex(p, first_vertex, last_vertex));
+        }
+        best
+    }
+
+    /// The two end-extension cases of [`Self::project_in`] cover every point that no segment
+    /// claims, except points far off the path on the inside of a bend; the nearest vertex is
+    /// the honest answer there.
+    fn nearest_vertex(&self, p: DVec2, first_vertex: usize, last_vertex: usize) -> Frenet {
+        let last = self.points.len() - 1;
+        let (i, q) = self.points[first_vertex..=last_vertex.min(last)]
+            .iter()
+            .enumerate()
+            .min_by(|x, y| x.1.distance_squared(p).total_cmp(&y.1.distance_squared(p)))
+            .map(|(i, q)| (i + first_vertex, *q))
+            .unwrap_or((0, self.points[0]));
+        let seg = i.min(last - 1);
+        let t = if seg == i { 0.0 } else { 1.0 };
+        Frenet {
+            s: self.s[i],
+            d: self.bounded_d(seg, t, (p - q).dot(self.normals[i])),
+        }
     }
 
     /// Solves cross(p - P(t), N(t)) = 0 for t in [0, 1] on segment i.
@@ -518,5 +622,86 @@ mod tests {
             prop_assert!(p.to_cartesian(back).distance(xy) < 1e-6);
             prop_assert!(back.d.abs() <= f.d.abs() + 1e-9);
         }
+
+        /// Skipping the runs of segments that cannot hold a nearer foot point changes nothing:
+        /// the same answer as trying every segment, on long winding paths (many runs).
+        #[test]
+        fn skipping_far_segments_is_exact(
+            turns in proptest::collection::vec(-0.6f64..0.6, 3..40),
+            x in -60.0f64..160.0,
+            y in -80.0f64..80.0,
+            window in proptest::option::of((0.0f64..1.0, 0.0f64..1.0)),
+        ) {
+            // A wiggly line of 5 m legs, resampled at 0.5 m: hundreds of segments.
+            let mut raw = vec![DVec2::ZERO];
+            let mut heading = 0.0f64;
+            for t in &turns {
+                heading += t;
+                let last = raw[raw.len() - 1];
+                raw.push(last + DVec2::new(heading.cos(), heading.sin()) * 5.0);
+            }
+            let Some(p) = Polyline::resampled(&raw, 0.5) else { return Ok(()) };
+            let q = DVec2::new(x, y);
+            let (first, last) = match window {
+                Some((a, b)) => {
+                    let (lo, hi) = (a.min(b) * p.length(), a.max(b) * p.length());
+                    (p.segment_at(lo), p.segment_at(hi) + 1)
+                }
+                None => (0, p.points.len() - 1),
+            };
+            let pruned = p.project_in(q, first, last, f64::INFINITY)
+                .unwrap_or_else(|| p.nearest_vertex(q, first, last));
+            let every = brute_force(&p, q, first, last);
+            prop_assert_eq!(pruned, every);
+            for bound in [0.5, 1.8, 5.0] {
+                let within = p.project_in(q, first, last, bound).filter(|f| f.d.abs() < bound);
+                match within {
+                    Some(f) => prop_assert_eq!(f, every, "bound {}", bound),
+                    // Not within: either the projection is not, or the point is farther than
+                    // the bound from the whole stretch (where only the nearest-vertex answer
+                    // of a point with no foot point could have a small |d|).
+                    None => {
+                        let away = p.points[first..=last.min(p.points.len() - 1)]
+                            .iter()
+                            .all(|v| v.distance(q) > bound);
+                        prop_assert!(every.d.abs() >= bound || away, "bound {}: {:?}", bound, every);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The projection without skipping: every segment in order, then the ends, then the
+    /// nearest vertex.
+    fn brute_force(p: &Polyline, q: DVec2, first: usize, last_vertex: usize) -> Frenet {
+        let mut best: Option<Frenet> = None;
+        let mut consider = |f: Frenet| {
+            if best.is_none_or(|b| f.d.abs() < b.d.abs()) {
+                best = Some(f);
+            }
+        };
+        for i in first..last_vertex.min(p.points.len() - 1) {
+            if let Some(f) = p.project_on_segment(q, i) {
+                consider(f);
+            }
+        }
+        let last = p.points.len() - 1;
+        let t0 = (p.points[1] - p.points[0]).normalize();
+        let a = (q - p.points[0]).dot(t0);
+        if a < 0.0 && first == 0 {
+            consider(Frenet {
+                s: p.s[0] + a,
+                d: (q - p.points[0]).dot(t0.perp()),
+            });
+        }
+        let t1 = (p.points[last] - p.points[last - 1]).normalize();
+        let b = (q - p.points[last]).dot(t1);
+        if b > 0.0 && last_vertex >= last {
+            consider(Frenet {
+                s: p.s[last] + b,
+                d: (q - p.points[last]).dot(t1.perp()),
+            });
+        }
+        best.unwrap_or_else(|| p.nearest_vertex(q, first, last_vertex))
     }
 }

@@ -153,7 +153,11 @@ pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> 
         let Some(p) = rec.tracks[i].at_frame(frame) else {
             continue;
         };
-        let f = ego_line.project_near(p.pos, ego_f.s, ego_f.s + 150.0);
+        // Only a vehicle within the lane can lead: the projection skips the rest of the path.
+        let lane = cfg.lane_half_width_m;
+        let Some(f) = ego_line.project_near_within(p.pos, ego_f.s, ego_f.s + 150.0, lane) else {
+            continue;
+        };
         let heading = wrap_angle(p.yaw - ego_line.heading_at(f.s));
         if f.s > ego_f.s
             && f.d.abs() < cfg.lane_half_width_m
