@@ -13,12 +13,14 @@ pub struct Mekf {
     /// nearly parallel (successive positions), H P Hᵀ spans four or five decades above R, and
     /// f32 loses P's positive definiteness within a few hundred corrections.
     p: Vec<f64>,
-    /// P Hᵀ, n × m.
-    pht: Vec<f64>,
+    /// H in f64, m × n.
+    h: Vec<f64>,
+    /// (P Hᵀ)ᵀ = H P, m × n (rows contiguous, so every product below runs along rows).
+    hp: Vec<f64>,
     /// H P Hᵀ + R, then its Cholesky factor, m × m.
     s: Vec<f64>,
-    /// K, n × m.
-    k: Vec<f64>,
+    /// Kᵀ = S⁻¹ H P, m × n.
+    kt: Vec<f64>,
     /// Corrections since the last reset...
     pub updates: u64,
     /// ...and since the filter was made.
@@ -44,9 +46,10 @@ impl Mekf {
             base: base.to_vec(),
             theta: base.to_vec(),
             p: vec![0.0; n * n],
-            pht: vec![0.0; n * m],
+            h: vec![0.0; m * n],
+            hp: vec![0.0; m * n],
             s: vec![0.0; m * m],
-            k: vec![0.0; n * m],
+            kt: vec![0.0; m * n],
             updates: 0,
             corrections: 0,
             resets: 0,
@@ -93,6 +96,12 @@ impl Mekf {
 
     /// One correction from the error `e` (observed − predicted, m, `m` values) of a prediction
     /// whose Jacobian was `h` (`m × n`, row-major).
+    /// Floating-point operations of one update with `m` outputs over `n` parameters: P Hᵀ,
+    /// H P Hᵀ, the gain, θ and P (the Cholesky factor of the m × m matrix is negligible).
+    pub fn update_flops(n: usize, m: usize) -> u64 {
+        (2 * n * n * m + 2 * m * m * n + 2 * n * m * m + 2 * n * m + 2 * n * n * m) as u64
+    }
+
     pub fn update(&mut self, h: &[f32], e: &[f32]) -> Update {
         let n = self.theta.len();
         let m = e.len();
@@ -105,25 +114,27 @@ impl Mekf {
             self.reset();
             return Update::Reset;
         }
-        // P Hᵀ (n × m).
-        for r in 0..n {
-            let row = &self.p[r * n..(r + 1) * n];
-            for c in 0..m {
-                let hc = &h[c * n..(c + 1) * n];
-                self.pht[r * m + c] = row.iter().zip(hc).map(|(p, h)| p * f64::from(*h)).sum();
+        for (to, from) in self.h[..m * n].iter_mut().zip(h) {
+            *to = f64::from(*from);
+        }
+        let h = &self.h[..m * n];
+        // H P (m × n): P is symmetric, so row c is P h_c.
+        for c in 0..m {
+            let hc = &h[c * n..(c + 1) * n];
+            for j in 0..n {
+                self.hp[c * n + j] = dot(&self.p[j * n..(j + 1) * n], hc);
             }
         }
         // S = H P Hᵀ + R (m × m), then its Cholesky factor L (lower, in place).
         let s = &mut self.s[..m * m];
         for a in 0..m {
-            let ha = &h[a * n..(a + 1) * n];
             for b in 0..=a {
-                let v: f64 = (0..n).map(|j| f64::from(ha[j]) * self.pht[j * m + b]).sum();
-                let v = v + if a == b {
-                    f64::from(self.cfg.sigma_r)
-                } else {
-                    0.0
-                };
+                let v = dot(&h[a * n..(a + 1) * n], &self.hp[b * n..(b + 1) * n])
+                    + if a == b {
+                        f64::from(self.cfg.sigma_r)
+                    } else {
+                        0.0
+                    };
                 s[a * m + b] = v;
                 s[b * m + a] = v;
             }
@@ -132,37 +143,37 @@ impl Mekf {
             self.reset();
             return Update::Reset;
         }
-        // K = P Hᵀ S⁻¹: each row of K solves S kᵀ = (P Hᵀ)ᵀ's column.
-        for r in 0..n {
-            let k = &mut self.k[r * m..(r + 1) * m];
-            k.copy_from_slice(&self.pht[r * m..(r + 1) * m]);
-            cholesky_solve(s, m, k, 1);
-        }
-        // θ += K e; P = λ⁻¹ (P − K (P Hᵀ)ᵀ + Q).
+        // Kᵀ = S⁻¹ H P: one solve with n right-hand sides.
+        let kt = &mut self.kt[..m * n];
+        kt.copy_from_slice(&self.hp[..m * n]);
+        cholesky_solve(s, m, kt, n);
+        // θ += K e; P = λ⁻¹ (P − K H P + Q), which is symmetric: its upper triangle is
+        // computed (row by row, along rows) and mirrored, so rounding never breaks symmetry.
         let inv_lambda = 1.0 / f64::from(self.cfg.lambda);
         let sigma_q = f64::from(self.cfg.sigma_q);
         let mut diverged = false;
         for r in 0..n {
-            let k = &self.k[r * m..(r + 1) * m];
-            let step: f64 = k.iter().zip(e).map(|(k, e)| k * f64::from(*e)).sum();
+            let step: f64 = (0..m).map(|c| kt[c * n + r] * f64::from(e[c])).sum();
             self.theta[r] += step as f32;
             diverged |=
                 !self.theta[r].is_finite() || (self.theta[r] - self.base[r]).abs() > MAX_DRIFT;
-            let row = &mut self.p[r * n..(r + 1) * n];
-            for (j, v) in row.iter_mut().enumerate() {
-                let pj = &self.pht[j * m..(j + 1) * m];
-                let khp: f64 = k.iter().zip(pj).map(|(k, p)| k * p).sum();
-                *v = (*v - khp + if r == j { sigma_q } else { 0.0 }) * inv_lambda;
+            let row = &mut self.p[r * n + r..(r + 1) * n];
+            for c in 0..m {
+                let k = kt[c * n + r];
+                for (v, hp) in row.iter_mut().zip(&self.hp[c * n + r..(c + 1) * n]) {
+                    *v -= k * hp;
+                }
             }
+            row[0] += sigma_q;
+            for v in row.iter_mut() {
+                *v *= inv_lambda;
+            }
+            diverged |= !(row[0].is_finite() && row[0] > 0.0);
         }
-        // Keep P symmetric (rounding breaks it slowly) and positive on its diagonal.
         for r in 0..n {
             for j in r + 1..n {
-                let v = 0.5 * (self.p[r * n + j] + self.p[j * n + r]);
-                self.p[r * n + j] = v;
-                self.p[j * n + r] = v;
+                self.p[j * n + r] = self.p[r * n + j];
             }
-            diverged |= !(self.p[r * n + r].is_finite() && self.p[r * n + r] > 0.0);
         }
         if diverged {
             self.reset();
@@ -172,6 +183,21 @@ impl Mekf {
         self.corrections += 1;
         Update::Adapted
     }
+}
+
+/// `a · b` in four independent sums, so it pipelines and vectorises (a single running sum
+/// must add in order).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (a4, a_rest) = a.split_at(a.len() - a.len() % 4);
+    let (b4, b_rest) = b.split_at(a4.len().min(b.len()));
+    for (x, y) in a4.chunks_exact(4).zip(b4.chunks_exact(4)) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f64 = a_rest.iter().zip(b_rest).map(|(x, y)| x * y).sum();
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
 #[cfg(test)]
