@@ -109,7 +109,12 @@ fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: 
         let yr = &mut y[r * d_out..(r + 1) * d_out];
         // Output columns in register-sized blocks accumulated over the whole input, so each
         // output is loaded and stored once rather than once per input.
+        // 64 columns are eight AVX registers: enough independent sums to hide the FMA latency.
         let mut o = 0;
+        while o + 64 <= d_out {
+            block::<64>(xr, w, d_out, o, yr);
+            o += 64;
+        }
         while o + 32 <= d_out {
             block::<32>(xr, w, d_out, o, yr);
             o += 32;
