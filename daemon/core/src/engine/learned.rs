@@ -7,9 +7,10 @@
 //! vehicle's scene and semantic graph from it with the code `hatn eval --route inferred` runs on
 //! a recording file, and its modes with [`scene_modes`], the call `hatn eval --model` makes
 //! (model inputs, route candidates from the same route inference, SGN, EDN). So a replayed
-//! recording is served what offline evaluation scores. `prepare` also infers every vehicle's
-//! route once; each call starts its routing from those; the forward passes use the slot's own
-//! scratch.
+//! recording is served what offline evaluation scores. Before that, every vehicle's route is
+//! inferred once ([`Predictor::prepare_part`], split over the tick's threads); each call starts
+//! its routing from those; the forward passes use the slot's own scratch, which also sums the
+//! time and work of each stage ([`Work`], what `hatn bench` reports).
 //!
 //! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
 //! steps, so never `SHORT_HISTORY`). Every other agent is [`PathCv`]'s, with its bits and
@@ -27,7 +28,9 @@
 //! The per-tick recording and scenes allocate; the forward passes and the filters reuse their
 //! buffers.
 
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Instant;
 
 use hatn_types::{AgentPrediction, DT_S, MAX_AGENTS, MAX_DIA, T_H, status};
 
@@ -38,7 +41,7 @@ use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::learned::LearnedModel;
 use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
 use crate::learned::modes::{Adapting, ModeSet, scene_modes};
-use crate::learned::net::Scratch;
+use crate::learned::net::{Scratch, Work, ns_since};
 use crate::map::Map;
 use crate::scene::routes::{RouteInference, TrackPath};
 use crate::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
@@ -62,6 +65,25 @@ pub struct HatnPredictor {
     adapt: Option<MekfConfig>,
     /// The trained output layer (each filter's start).
     base_layer: Vec<f32>,
+    /// The routes each part of the tick inferred (track, route), gathered into `routes`.
+    route_parts: [Mutex<Vec<InferredRoute>>; 2],
+    /// Ticks prepared and the time spent building their online recordings, summed...
+    prepare_work: PrepareWork,
+    /// ...and inferring routes (on both threads), ns.
+    routes_ns: AtomicU64,
+}
+
+/// One track's route as one part of the tick inferred it: (track index, route).
+type InferredRoute = (usize, Option<TrackPath>);
+
+/// What [`Predictor::prepare`] of [`HatnPredictor`] did, summed over ticks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PrepareWork {
+    pub ticks: u64,
+    /// The agents' histories as one recording that ends now.
+    pub recording_ns: u64,
+    /// Route inference of every vehicle.
+    pub routes_ns: u64,
 }
 
 /// Per track slot: the buffers of its forward passes and route inference, and its vehicle's
@@ -87,6 +109,9 @@ impl HatnPredictor {
             routes: Vec::with_capacity(MAX_AGENTS),
             base_layer: model.edn.output_parameters(),
             adapt: None,
+            route_parts: Default::default(),
+            prepare_work: PrepareWork::default(),
+            routes_ns: AtomicU64::new(0),
             model,
         }
     }
@@ -99,6 +124,27 @@ impl HatnPredictor {
 
     pub fn adaptation(&self) -> Option<&MekfConfig> {
         self.adapt.as_ref()
+    }
+
+    pub fn model(&self) -> &LearnedModel {
+        &self.model
+    }
+
+    /// What `prepare` did since the predictor was made.
+    pub fn prepare_work(&self) -> PrepareWork {
+        PrepareWork {
+            routes_ns: self.routes_ns.load(Ordering::Relaxed),
+            ..self.prepare_work
+        }
+    }
+
+    /// The model's work summed over every slot (`Engine::track_states`), since they were made.
+    pub fn work(states: &[SlotScratch]) -> Work {
+        let mut total = Work::default();
+        for s in states {
+            total.add(&s.net.work);
+        }
+        total
     }
 }
 
@@ -159,8 +205,11 @@ impl HatnPredictor {
                 .adaptation
                 .get_or_insert_with(|| VehicleAdaptation::new(&self.base_layer, cfg));
             let (edn, net) = (&self.model.edn, &mut scratch.net);
+            let t_mekf = Instant::now();
             state.observe(map, edn, net, frame, track.points[n - 1].pos);
+            net.work.mekf_ns += ns_since(t_mekf);
         }
+        let t_scene = Instant::now();
         let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
         let w = Window {
             track: ti,
@@ -168,6 +217,7 @@ impl HatnPredictor {
         };
         let scene = build_scene(&mut routing, w, &self.scene)?;
         let graph = SemanticGraph::from_scene(&scene, &routing);
+        scratch.net.work.scene_ns += ns_since(t_scene);
         let mut modes = ModeSet::default();
         let (routes, net) = (&mut scratch.routes, &mut scratch.net);
         // A slot has adaptation state only when adaptation is on.
@@ -209,6 +259,7 @@ impl Predictor for HatnPredictor {
     }
 
     fn prepare(&mut self, view: &TickView<'_>) {
+        let t0 = Instant::now();
         let mut order: Vec<usize> = (0..view.agents.len()).collect();
         order.sort_by_key(|&a| view.track(a).id);
         self.rec.tracks.clear();
@@ -220,10 +271,42 @@ impl Predictor for HatnPredictor {
                 .push(online_track(view.track(a), view.stamp_ns));
             self.track_of[a] = ti;
         }
-        // Route inference of every vehicle once, serially: each scene needs its neighbours'.
-        self.routes = view.map.map_or_else(Vec::new, |map| {
-            Routing::infer_all(map, &self.rec, NOW_FRAME)
-        });
+        let w = &mut self.prepare_work;
+        w.ticks += 1;
+        w.recording_ns += ns_since(t0);
+    }
+
+    /// Route inference of every vehicle once, before any scene (each needs its neighbours'),
+    /// shared over the tick's threads: a track's route depends on its own past only.
+    fn prepare_part(&self, view: &TickView<'_>, part: usize, parts: usize) {
+        let t0 = Instant::now();
+        let mut out = self.route_parts[part.min(1)]
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
+        out.clear();
+        if let Some(map) = view.map {
+            let mut routing = Routing::inferred(map, &self.rec);
+            let tracks = self.rec.tracks.len();
+            for t in (part..tracks).step_by(parts.max(1)) {
+                out.push((t, routing.route(t, NOW_FRAME)));
+            }
+        }
+        self.routes_ns.fetch_add(ns_since(t0), Ordering::Relaxed);
+    }
+
+    fn finish_prepare(&mut self, view: &TickView<'_>) {
+        self.routes.clear();
+        if view.map.is_some() {
+            self.routes.resize(self.rec.tracks.len(), None);
+        }
+        for part in &mut self.route_parts {
+            let part = part.get_mut().unwrap_or_else(PoisonError::into_inner);
+            for (t, route) in part.drain(..) {
+                if let Some(r) = self.routes.get_mut(t) {
+                    *r = route;
+                }
+            }
+        }
     }
 
     fn predict(

@@ -17,6 +17,7 @@ mod validate;
 mod worker;
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
@@ -27,7 +28,7 @@ use hatn_types::{
 
 use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
-pub use learned::HatnPredictor;
+pub use learned::{HatnPredictor, PrepareWork, SlotScratch};
 pub use path_cv::PathCv;
 pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView, cv_trajectory};
 pub use tracks::{AgentTable, HISTORY_CAP, History, HistoryPoint, TrackedAgent};
@@ -97,7 +98,11 @@ pub struct TickReport {
     pub truncated: bool,
     pub validate_ns: u64,
     pub history_ns: u64,
+    /// The whole prediction stage: the predictor's `prepare`, then every agent's `predict`.
     pub predict_ns: u64,
+    /// The predictor's tick-level part of `predict_ns` (`prepare`, its parts on both
+    /// threads, `finish_prepare`).
+    pub prepare_ns: u64,
 }
 
 /// A raw pointer that may cross to the worker thread; users guarantee disjoint access.
@@ -176,6 +181,11 @@ impl<P: Predictor> Engine<P> {
         &self.tracks
     }
 
+    /// The predictor's state of every track slot.
+    pub fn track_states(&self) -> &[P::TrackState] {
+        &self.states
+    }
+
     /// Runs one tick: reads `snap`, writes `out` (every field but `instance`, `published_ns`,
     /// `compute_ns` and `input_wait_ns`, which belong to the service). A rejected snapshot
     /// leaves `out` untouched and is counted.
@@ -225,22 +235,42 @@ impl<P: Predictor> Engine<P> {
         };
         self.predictor.prepare(&view);
         let m = self.tick_agents.len();
+        let split = m
+            >= self
+                .config
+                .parallel_min_agents
+                .max(self.predictor.parallel_min_agents())
+                .max(2);
+        match &self.worker {
+            Some(w) if split => {
+                let predictor = &self.predictor;
+                w.run_pair(&|| predictor.prepare_part(&view, 0, 2), &|| {
+                    predictor.prepare_part(&view, 1, 2)
+                });
+            }
+            _ => self.predictor.prepare_part(&view, 0, 1),
+        }
+        self.predictor.finish_prepare(&view);
+        let t_prepared = Instant::now();
         let states = SharedMut(self.states.as_mut_ptr());
         let outs = SharedMut(out.agents.as_mut_ptr());
         let predictor = &self.predictor;
         match &self.worker {
-            Some(w)
-                if m >= self
-                    .config
-                    .parallel_min_agents
-                    .max(predictor.parallel_min_agents())
-                    .max(2) =>
-            {
-                let half = m / 2;
-                w.run_pair(
-                    &|| predict_range(predictor, &view, 0..half, states, outs),
-                    &|| predict_range(predictor, &view, half..m, states, outs),
-                );
+            Some(w) if split => {
+                // Both threads take the next agent not yet taken: vehicles cost from
+                // microseconds (fallbacks) to milliseconds (the model with many modes), so
+                // halves fixed in advance leave one thread idle while the other works.
+                let next = AtomicUsize::new(0);
+                let take = || {
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= m {
+                            break;
+                        }
+                        predict_range(predictor, &view, i..i + 1, states, outs);
+                    }
+                };
+                w.run_pair(&take, &take);
             }
             _ => predict_range(predictor, &view, 0..m, states, outs),
         }
@@ -258,6 +288,7 @@ impl<P: Predictor> Engine<P> {
             validate_ns: (t1 - t0).as_nanos() as u64,
             history_ns: (t2 - t1).as_nanos() as u64,
             predict_ns: (t3 - t2).as_nanos() as u64,
+            prepare_ns: (t_prepared - t2).as_nanos() as u64,
         })
     }
 
@@ -380,9 +411,9 @@ fn predict_range<P: Predictor>(
     for i in range {
         let a = view.agents[i];
         // SAFETY: each valid agent has its own track slot (duplicates were rejected, and a slot
-        // maps to one id) and its own output index, so the two threads, which get disjoint
-        // ranges of `view.agents`, never touch the same state or output entry. Slots are
-        // < states.len() and indices < MAX_AGENTS by construction.
+        // maps to one id) and its own output index, so the two threads, which take disjoint
+        // agents of `view.agents` (each index once), never touch the same state or output
+        // entry. Slots are < states.len() and indices < MAX_AGENTS by construction.
         let (state, out) = unsafe {
             (
                 &mut *states.0.add(a.slot as usize),

@@ -64,6 +64,14 @@ pub trait Predictor: Send + Sync {
     /// (route inference, semantic graphs, batching). Must not allocate after warm-up.
     fn prepare(&mut self, _view: &TickView<'_>) {}
 
+    /// Tick-level work that splits: after [`Predictor::prepare`], part `part` of `parts` (1 or
+    /// 2, one per thread of the tick, run at the same time). Each part writes only what it owns.
+    fn prepare_part(&self, _view: &TickView<'_>, _part: usize, _parts: usize) {}
+
+    /// After every part, on one thread, before any [`Predictor::predict`]: gathers what the
+    /// parts computed.
+    fn finish_prepare(&mut self, _view: &TickView<'_>) {}
+
     /// Predicts `view.agents[agent]` into `out`, which arrives reset
     /// ([`AgentPrediction::default`] with `track_id` and `source_stamp_ns` set). May run on two
     /// threads at once, each with its own agents.

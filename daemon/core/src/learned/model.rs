@@ -6,10 +6,11 @@ use std::path::Path;
 
 use anyhow::Context as _;
 
+use super::adapt::Mekf;
 use super::calibration::Calibration;
 use super::config::HatnConfig;
 use super::features::SgnInput;
-use super::net::{Edn, Increments, Scratch, Sgn, SgnOutput, SgnSizes};
+use super::net::{Edn, Increments, Scratch, Sgn, SgnOutput, SgnSizes, Work};
 use super::weights::WeightFile;
 
 pub const CONFIG_FILE: &str = "config.json";
@@ -66,6 +67,28 @@ impl LearnedModel {
             edn,
             calibration: None,
         })
+    }
+
+    /// Floating-point operations of `work` (a multiply-add counts two; activations and the
+    /// geometry around the networks are not counted): `hatn bench`'s FLOP figure.
+    pub fn flops(&self, work: &Work) -> u64 {
+        let (node, pair) = self.sgn.flops_per_node_and_pair();
+        let (tangent, jacobian_step) = self.edn.jacobian_flops();
+        let n_theta = self.edn.output_parameters_len();
+        let mekf = work
+            .mekf_outputs
+            .checked_div(work.mekf_updates)
+            .map_or(0, |m| {
+                work.mekf_updates * Mekf::update_flops(n_theta, m as usize)
+            });
+        work.sgn_nodes * node
+            + work.sgn_pairs * pair
+            + work.sgn_graphs * self.sgn.flops_per_graph()
+            + work.edn_encodes * self.edn.encode_flops()
+            + work.edn_decode_steps * self.edn.decode_step_flops()
+            + work.tangent_steps * tangent
+            + work.jacobian_steps * jacobian_step
+            + mekf
     }
 
     /// SGN, then EDN toward node 0's expected goal: what `hatn eval --model` scores.

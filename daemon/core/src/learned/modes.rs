@@ -12,13 +12,15 @@
 //! Probabilities sum to one. Mode 0 stays first even when a later mode is more probable: it is
 //! the expected trajectory of the most probable route, what a planner without mode logic wants.
 
+use std::time::Instant;
+
 use glam::DVec2;
 use hatn_types::{MAX_MODES, T_F, T_H};
 
 use super::adapt::VehicleAdaptation;
 use super::features::{EDN_IN, decode, edn_input};
 use super::model::LearnedModel;
-use super::net::{Increments, Scratch, SgnOutput};
+use super::net::{Increments, Scratch, SgnOutput, ns_since};
 use crate::Trajectory;
 use crate::data::TrackPoint;
 use crate::engine::path_follow::plan;
@@ -127,7 +129,10 @@ pub fn learned_modes(
     s: &mut Scratch,
     out: &mut ModeSet,
 ) {
+    let t_sgn = Instant::now();
     model.sgn.forward(sgn_in, s, &mut out.intention);
+    let t_edn = Instant::now();
+    s.work.sgn_ns += (t_edn - t_sgn).as_nanos() as u64;
     let intention = out.intention;
     let mean = intention.goal_mean_m();
     let p_primary = x
@@ -226,6 +231,7 @@ pub fn learned_modes(
             .iter_mut()
             .for_each(|m| m.probability /= sum);
     }
+    s.work.edn_ns += ns_since(t_edn);
 }
 
 /// The modes of one ego scene and its graph, from its inputs ([`super::features::model_inputs`])
@@ -243,6 +249,7 @@ pub fn scene_modes(
     s: &mut Scratch,
     out: &mut ModeSet,
 ) -> bool {
+    let t_inputs = Instant::now();
     let Some((sgn, edn)) = super::features::model_inputs(routing, scene, graph) else {
         return false;
     };
@@ -262,6 +269,8 @@ pub fn scene_modes(
         past: &track.points[now + 1 - T_H..=now],
         routes: plan.modes(),
     };
+    s.work.inputs_ns += ns_since(t_inputs);
+    s.work.vehicles += 1;
     learned_modes(model, &sgn, &inputs, adapt, s, out);
     true
 }

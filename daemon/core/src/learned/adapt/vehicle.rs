@@ -178,6 +178,8 @@ impl VehicleAdaptation {
         } else {
             &self.pending[slot].jacobian[..]
         };
+        s.work.mekf_updates += 1;
+        s.work.mekf_outputs += m as u64;
         let update = self.filter.update(h, &self.error[..m]);
         if update == Update::Reset {
             self.clear_memory();

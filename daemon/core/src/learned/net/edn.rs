@@ -53,6 +53,7 @@ impl Edn {
 
     /// The context of a history `[T_H, EDN_IN]`, left in `s.context`.
     pub fn encode(&self, history: &[f32], s: &mut Scratch) {
+        s.work.edn_encodes += 1;
         s.context.clear();
         s.context.resize(self.hidden, 0.0);
         self.encoder
@@ -176,6 +177,7 @@ impl Edn {
             s.jacobian.clear();
             s.jacobian.resize(2 * tau * n_theta, 0.0);
         }
+        s.work.edn_decode_steps += steps.min(T_F) as u64;
         for k in 0..steps.min(T_F) {
             let step = if self.time_input {
                 (k + 1) as f32 / T_F as f32
@@ -224,6 +226,8 @@ impl Edn {
         let dense = self.dense2.d_out;
         let n_theta = 2 * dense + 2;
         let g3 = 3 * hid;
+        s.work.jacobian_steps += 1;
+        s.work.tangent_steps += (2 * k) as u64;
         let j = &mut s.jac;
         let (gx, gh) = (&s.gru.gx[..g3], &s.gru.gh[..g3]);
         // Sensitivities of this step's state to the earlier increments: old ones through the
@@ -309,6 +313,32 @@ impl Edn {
                 s.jacobian[dst + i] = before + now[r * n_theta + i];
             }
         }
+    }
+
+    /// Floating-point operations of encoding one history.
+    pub fn encode_flops(&self) -> u64 {
+        T_H as u64 * self.encoder.step_flops()
+    }
+
+    /// Floating-point operations of one decoding step.
+    pub fn decode_step_flops(&self) -> u64 {
+        self.decoder.step_flops() + self.dense1.flops() + self.dense2.flops() + self.output.flops()
+    }
+
+    /// Floating-point operations of carrying one GRU tangent through a decoding step, and of
+    /// forming one step's Jacobian rows (the output's sensitivity through the dense layers, the
+    /// tangents' contributions, the running sums).
+    pub fn jacobian_flops(&self) -> (u64, u64) {
+        let (hid, n1, dense) = (self.hidden, self.dense1.d_out, self.dense2.d_out);
+        let n_theta = 2 * dense + 2;
+        let tangent = 2 * hid * 3 * hid + 12 * hid + 2 * (2 * hid + 2 * n_theta);
+        let step = 2 * (2 * (dense * n1 + n1 * hid)) + 2 * n_theta * 4;
+        (tangent as u64, step as u64)
+    }
+
+    /// How many parameters the output layer has (`2 dense + 2`).
+    pub fn output_parameters_len(&self) -> usize {
+        2 * self.output.d_in + 2
     }
 
     /// The output layer's parameters as one vector ([`super::OutputLayer`] layout).
@@ -442,6 +472,33 @@ mod tests {
             out.extend([s, d]);
         }
         out
+    }
+
+    /// The work counters `hatn bench` turns into FLOPs count what was run.
+    #[test]
+    fn passes_count_their_work() {
+        let (edn, history) = random_edn(8, 6, 4);
+        let theta = edn.output_parameters();
+        let mut s = Scratch::default();
+        let mut inc = [0.0; 2 * T_F];
+        edn.encode(&history, &mut s);
+        edn.decode(&history, 10.0, &mut s, &mut inc);
+        assert_eq!(s.work.edn_encodes, 1);
+        assert_eq!(s.work.edn_decode_steps, T_F as u64);
+        assert_eq!(s.work.jacobian_steps, 0);
+        // Three differentiated steps carry 0, 2 and 4 tangents.
+        edn.first_steps_from_context([0.5, 0.0], 10.0, &theta, 3, &mut s, &mut inc);
+        assert_eq!(s.work.edn_decode_steps, T_F as u64 + 3);
+        assert_eq!(s.work.jacobian_steps, 3);
+        assert_eq!(s.work.tangent_steps, 6);
+        let before = s.work;
+        edn.encode(&history, &mut s);
+        let step = s.work.since(&before);
+        assert_eq!((step.edn_encodes, step.edn_decode_steps), (1, 0));
+        // One decoding step: the GRU's two fused products, two dense layers and the output.
+        let (h, d) = (8u64, 6u64);
+        let expected = 2 * 3 * h * (DECODER_IN as u64 + h) + 2 * h * d + 2 * d * d + 2 * d * 2;
+        assert_eq!(edn.decode_step_flops(), expected);
     }
 
     #[test]

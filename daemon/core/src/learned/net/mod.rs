@@ -52,6 +52,11 @@ impl Linear {
         matmul_add(x, rows, self.d_in, &self.w, self.d_out, y);
     }
 
+    /// Floating-point operations of one row (a multiply-add counts two).
+    pub fn flops(&self) -> u64 {
+        (2 * self.d_in * self.d_out) as u64
+    }
+
     /// The weight `[d_in, d_out]` and bias, for adaptation.
     pub fn parameters(&self) -> (&[f32], &[f32]) {
         (&self.w, &self.b)
@@ -113,6 +118,11 @@ impl Gru {
             wh: fuse(&wh, hidden, hidden),
             bh: fuse(&bh, 1, hidden),
         })
+    }
+
+    /// Floating-point operations of one step of one sequence (the two fused products).
+    pub fn step_flops(&self) -> u64 {
+        (2 * 3 * self.hidden * (self.d_in + self.hidden)) as u64
     }
 
     /// Runs `seqs` sequences of `steps` inputs (`x [seqs, steps, d_in]`) from the states in
@@ -324,9 +334,35 @@ impl Sgn {
         })
     }
 
+    /// Floating-point operations of one node of a graph, and of one node pair of its
+    /// attention (scores and weighted sum over every head).
+    pub fn flops_per_node_and_pair(&self) -> (u64, u64) {
+        let steps = if self.sizes.temporal { T_H as u64 } else { 1 };
+        let a = &self.attention;
+        let per_node = steps * (self.f1_rec.step_flops() + self.f2_rec.step_flops())
+            + self.f1_enc.flops()
+            + self.f2_enc.flops()
+            + a.query.flops()
+            + a.key.flops()
+            + a.value.flops()
+            + a.output.flops()
+            + self.f4_enc.flops()
+            + self.f3_enc.flops()
+            + self.f1_out.flops();
+        (per_node, 4 * self.sizes.embed as u64)
+    }
+
+    /// Floating-point operations of node 0's goal mixture head (once per graph).
+    pub fn flops_per_graph(&self) -> u64 {
+        self.f2_out.flops()
+    }
+
     /// One graph (its real nodes come first, as [`super::features::sgn_input`] stores them).
     pub fn forward(&self, x: &SgnInput, s: &mut Scratch, out: &mut SgnOutput) {
         let n = x.node.iter().take_while(|&&v| v > 0.0).count().max(1);
+        s.work.sgn_graphs += 1;
+        s.work.sgn_nodes += n as u64;
+        s.work.sgn_pairs += (n * n) as u64;
         let z = self.sizes;
         let (h, e) = (z.rnn_hidden, z.embed);
         s.h.clear();
@@ -441,6 +477,88 @@ pub struct Scratch {
     jac: edn::JacobianScratch,
     /// The Jacobian of [`Edn::decode_with_jacobian`]'s last call.
     pub jacobian: Vec<f32>,
+    /// What the passes through this scratch have done, summed since it was made.
+    pub work: Work,
+}
+
+/// Time and work of the model's stages, summed over the calls that used one [`Scratch`]
+/// (hatnd keeps one per track slot): what `hatn bench` splits a tick by, and counts its
+/// floating-point operations from ([`super::LearnedModel::flops`]). Reading the clock costs
+/// tens of nanoseconds; a vehicle costs hundreds of microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Work {
+    /// Vehicles the model served.
+    pub vehicles: u64,
+    /// Routing, scene and semantic graph of those vehicles.
+    pub scene_ns: u64,
+    /// Model inputs (features) and the route candidates of the modes.
+    pub inputs_ns: u64,
+    pub sgn_ns: u64,
+    /// Encoding and decoding every mode, back to map coordinates.
+    pub edn_ns: u64,
+    /// Online adaptation's corrections (re-prediction, Jacobian, filter update).
+    pub mekf_ns: u64,
+    /// SGN forwards, their nodes, and the node pairs of their attention.
+    pub sgn_graphs: u64,
+    pub sgn_nodes: u64,
+    pub sgn_pairs: u64,
+    pub edn_encodes: u64,
+    pub edn_decode_steps: u64,
+    /// GRU tangents carried through a decoding step (the Jacobian's work).
+    pub tangent_steps: u64,
+    /// Jacobian steps formed (one per differentiated decoding step).
+    pub jacobian_steps: u64,
+    /// Filter updates, and the outputs (2τ) each had.
+    pub mekf_updates: u64,
+    pub mekf_outputs: u64,
+}
+
+impl Work {
+    /// `self - earlier`, field by field (what happened between two readings).
+    pub fn since(&self, earlier: &Work) -> Work {
+        let d = |a: u64, b: u64| a.saturating_sub(b);
+        Work {
+            vehicles: d(self.vehicles, earlier.vehicles),
+            scene_ns: d(self.scene_ns, earlier.scene_ns),
+            inputs_ns: d(self.inputs_ns, earlier.inputs_ns),
+            sgn_ns: d(self.sgn_ns, earlier.sgn_ns),
+            edn_ns: d(self.edn_ns, earlier.edn_ns),
+            mekf_ns: d(self.mekf_ns, earlier.mekf_ns),
+            sgn_graphs: d(self.sgn_graphs, earlier.sgn_graphs),
+            sgn_nodes: d(self.sgn_nodes, earlier.sgn_nodes),
+            sgn_pairs: d(self.sgn_pairs, earlier.sgn_pairs),
+            edn_encodes: d(self.edn_encodes, earlier.edn_encodes),
+            edn_decode_steps: d(self.edn_decode_steps, earlier.edn_decode_steps),
+            tangent_steps: d(self.tangent_steps, earlier.tangent_steps),
+            jacobian_steps: d(self.jacobian_steps, earlier.jacobian_steps),
+            mekf_updates: d(self.mekf_updates, earlier.mekf_updates),
+            mekf_outputs: d(self.mekf_outputs, earlier.mekf_outputs),
+        }
+    }
+
+    /// Adds `other` into `self`.
+    pub fn add(&mut self, o: &Work) {
+        self.vehicles += o.vehicles;
+        self.scene_ns += o.scene_ns;
+        self.inputs_ns += o.inputs_ns;
+        self.sgn_ns += o.sgn_ns;
+        self.edn_ns += o.edn_ns;
+        self.mekf_ns += o.mekf_ns;
+        self.sgn_graphs += o.sgn_graphs;
+        self.sgn_nodes += o.sgn_nodes;
+        self.sgn_pairs += o.sgn_pairs;
+        self.edn_encodes += o.edn_encodes;
+        self.edn_decode_steps += o.edn_decode_steps;
+        self.tangent_steps += o.tangent_steps;
+        self.jacobian_steps += o.jacobian_steps;
+        self.mekf_updates += o.mekf_updates;
+        self.mekf_outputs += o.mekf_outputs;
+    }
+}
+
+/// Nanoseconds since `t0`, for [`Work`]'s clocks.
+pub fn ns_since(t0: std::time::Instant) -> u64 {
+    t0.elapsed().as_nanos() as u64
 }
 
 impl Scratch {
