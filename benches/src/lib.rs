@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use hatn::sim::{SimConfig, simulate};
+use hatn::cli::bench::traffic::Traffic;
 use hatn_core::engine::{ConstantVelocity, Engine, EngineConfig};
 use hatn_core::map::Map;
 use hatn_types::{AgentState, MAX_AGENTS, PerceptionSnapshot};
@@ -39,47 +39,21 @@ pub fn engine(threads: usize) -> Engine {
 }
 
 /// The simulated intersection's map (60 s of traffic) and the states of its vehicles along
-/// their tracks (those seen for at least 6 s).
+/// their tracks (those seen for at least 6 s): `hatn bench`'s own scene.
 pub fn simulated_vehicles() -> (Arc<Map>, Vec<Vec<AgentState>>) {
-    let sim = match simulate(&SimConfig {
-        duration_s: 60.0,
-        ..SimConfig::default()
-    }) {
-        Ok(s) => s,
-        Err(e) => panic!("simulating: {e}"),
-    };
-    let map = match Map::from_osm_str(&sim.scene_name, &sim.osm) {
-        Ok(m) => Arc::new(m),
-        Err(e) => panic!("loading the simulated map: {e}"),
-    };
-    let tracks: Vec<Vec<AgentState>> = sim
-        .recording
-        .tracks
-        .iter()
-        .filter(|t| t.points.len() >= 60)
-        .map(|t| t.points.iter().map(|p| t.agent_state(p)).collect())
-        .collect();
-    assert!(!tracks.is_empty(), "the simulation kept no vehicle 6 s");
-    (map, tracks)
+    match Traffic::simulated() {
+        Ok(t) => (t.map, t.tracks),
+        Err(e) => panic!("{e:#}"),
+    }
 }
 
-/// `n` vehicles at step `k` (at most [`MAX_AGENTS`]): vehicle `i` replays track `i % tracks`,
-/// shifted in time so they spread over the map (wrapping around at the end of its track).
-/// Returns how many it wrote.
+/// `n` vehicles at step `k`, as `hatn bench` replays them (see
+/// [`hatn::cli::bench::traffic::Traffic::fill`]). Returns how many it wrote.
 pub fn fill_from_tracks(
     s: &mut PerceptionSnapshot,
     k: u64,
     n: usize,
     tracks: &[Vec<AgentState>],
 ) -> usize {
-    s.clear(k, k * TICK_NS);
-    for i in 0..n.min(MAX_AGENTS) {
-        let t = &tracks[i % tracks.len()];
-        let a = t[(k as usize + 13 * i) % t.len()];
-        s.push(AgentState {
-            track_id: 7000 + i as u32,
-            ..a
-        });
-    }
-    s.len as usize
+    hatn::cli::bench::traffic::fill_from_tracks(s, k, n, tracks)
 }

@@ -3,5 +3,6 @@
 //! demo). The predictor itself lives in `hatn-core`, the service in `hatnd`.
 
 pub mod cli;
+pub mod heap;
 pub mod render;
 pub mod sim;

@@ -205,7 +205,7 @@ const BUILTIN_MODEL: [(&str, &[u8]); 3] = [
     ),
 ];
 
-fn write_builtin_model(dir: &Path) -> anyhow::Result<PathBuf> {
+pub(crate) fn write_builtin_model(dir: &Path) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for (name, bytes) in BUILTIN_MODEL {
         let path = dir.join(name);

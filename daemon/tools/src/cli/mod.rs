@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use hatn_core::learned::adapt::MekfConfig;
 
+pub mod bench;
 pub mod demo;
 pub mod eval;
 pub mod inspect;
@@ -39,6 +40,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Simulate a scene, start hatnd, replay it through the client, and summarise.
     Demo(demo::DemoArgs),
+    /// Measure the per-tick latency, its stages, memory per vehicle, and the IPC overhead.
+    Bench(bench::BenchArgs),
 }
 
 /// `--origin LAT,LON` (degrees): the projection origin of a map, instead of the map's own.
@@ -55,6 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Train(a) => train::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
 
