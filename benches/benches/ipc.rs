@@ -1,13 +1,21 @@
 //! IPC round trip through shared memory: the client publishes a snapshot, hatnd's service loop
 //! (in-process, on its own thread, a unique prefix) ticks and publishes the frame, the client
 //! wakes with the frame borrowed in place. 8 and 128 vehicles; engine on one and two threads.
+//!
+//! Across processes, as deployed: `ipc_cross_process` publishes the simulated intersection's
+//! vehicles to a real hatnd child (its map, no model) and times publish -> frame seen by a
+//! second client; `ipc_raw_iceoryx2` times the floor under it, a raw iceoryx2 ping-pong with
+//! the same payload types against an echo process (`hatn bench --serve-pong`). Both time the
+//! whole round trip (the answering side's own work included), never the filling.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use hatn_benches::{TICK_NS, parallel_lanes};
+use hatn::cli::bench::ipc::{HatnPair, RawPing};
+use hatn::sim::{SimConfig, simulate};
+use hatn_benches::{TICK_NS, fill_from_tracks, parallel_lanes, simulated_vehicles};
 use hatn_client::{Client, ClientConfig};
 use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
@@ -93,5 +101,97 @@ fn round_trip(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, round_trip);
+/// The simulated intersection's map written to a file of its own, for a hatnd child.
+fn simulated_map_file() -> std::path::PathBuf {
+    let sim = match simulate(&SimConfig {
+        duration_s: 60.0,
+        ..SimConfig::default()
+    }) {
+        Ok(s) => s,
+        Err(e) => panic!("simulating: {e}"),
+    };
+    let dir = std::env::temp_dir().join(format!("hatn-bench-ipc-{}", std::process::id()));
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        panic!("creating {}: {e}", dir.display());
+    }
+    let path = dir.join(format!("{}.osm", sim.scene_name));
+    if let Err(e) = std::fs::write(&path, &sim.osm) {
+        panic!("writing {}: {e}", path.display());
+    }
+    path
+}
+
+/// `iters` round trips of `one`, timed by `one` itself (publish -> answer seen).
+fn timed(iters: u64, mut one: impl FnMut() -> Duration) -> Duration {
+    (0..iters).map(|_| one()).sum()
+}
+
+fn cross_process(c: &mut Criterion) {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let (_, tracks) = simulated_vehicles();
+    let map = simulated_map_file();
+    let prefix = format!("hatn-bench-xproc-{}", std::process::id());
+    let map_arg = map.display().to_string();
+    let mut daemon = hatn_e2e::Daemon::start_with(&prefix, &["--map", &map_arg]);
+    let mut pair = match HatnPair::connect(&prefix, Duration::from_secs(20)) {
+        Ok(p) => p,
+        Err(e) => panic!("{e:#}"),
+    };
+    let mut g = c.benchmark_group("ipc_cross_process");
+    for n in [8usize, 128] {
+        let mut fill = |k: u64, s: &mut hatn_types::PerceptionSnapshot| {
+            fill_from_tracks(s, k, n, &tracks);
+        };
+        g.bench_with_input(BenchmarkId::new("hatnd", n), &n, |b, _| {
+            b.iter_custom(|iters| {
+                timed(iters, || {
+                    match pair.round_trip(&mut fill, Duration::from_secs(5)) {
+                        Ok(r) => r.latency,
+                        Err(e) => panic!("{e:#}"),
+                    }
+                })
+            })
+        });
+    }
+    g.finish();
+    drop(pair);
+    // SIGTERM, so hatnd removes its services (a kill -9 would leave them in shared memory).
+    daemon.terminate(Duration::from_secs(5));
+    let _ = std::fs::remove_dir_all(map.parent().unwrap_or(&map));
+}
+
+fn raw_iceoryx2(c: &mut Criterion) {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let (_, tracks) = simulated_vehicles();
+    let hatn = hatn_e2e::hatn_path();
+    let mut g = c.benchmark_group("ipc_raw_iceoryx2");
+    for n in [8usize, 128] {
+        // One echo per size: it stops by itself after a few idle seconds, and criterion's
+        // analysis between sizes may take that long.
+        let prefix = format!("hatn-bench-raw-{}-{n}", std::process::id());
+        let mut ping = match RawPing::start(&hatn, &prefix) {
+            Ok(p) => p,
+            Err(e) => panic!("{e:#}"),
+        };
+        let mut fill = |k: u64, s: &mut hatn_types::PerceptionSnapshot| {
+            fill_from_tracks(s, k, n, &tracks);
+        };
+        g.bench_with_input(BenchmarkId::new("echo", n), &n, |b, _| {
+            b.iter_custom(|iters| {
+                timed(iters, || {
+                    match ping.round_trip(&mut fill, Duration::from_secs(5)) {
+                        Ok(r) => r.latency,
+                        Err(e) => panic!("{e:#}"),
+                    }
+                })
+            })
+        });
+        if let Err(e) = ping.finish() {
+            panic!("{e:#}");
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, round_trip, cross_process, raw_iceoryx2);
 criterion_main!(benches);

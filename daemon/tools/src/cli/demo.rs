@@ -4,7 +4,6 @@
 //! draws one predicted frame, and always stops the child.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -14,6 +13,7 @@ use hatn_types::T_F;
 use plotters::prelude::RGBAColor;
 use serde::Serialize;
 
+use super::daemon::{serve_child, start_daemon};
 use super::replay::{self, KeptFrame, Rate, ReplayOptions, ReplayReport};
 use crate::render::header::Swatch;
 use crate::render::style::track_color;
@@ -24,7 +24,6 @@ use hatn_core::learned::LearnedModel;
 use hatn_core::learned::calibration::CALIBRATION_FILE;
 use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
 use hatn_core::map::Map;
-use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
@@ -63,6 +62,9 @@ pub struct DemoArgs {
     /// Run as the daemon child (used when no hatnd binary sits beside hatn).
     #[arg(long, hide = true)]
     pub serve_prefix: Option<String>,
+    /// Further hatnd flags of the daemon child, one each (e.g. `--serve-arg=--adapt`).
+    #[arg(long, hide = true, allow_hyphen_values = true)]
+    pub serve_arg: Vec<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -75,118 +77,6 @@ struct Summary {
     samples: usize,
     picture: Option<PathBuf>,
     replay: ReplayReport,
-}
-
-/// A child hatnd, stopped with SIGTERM (then SIGKILL) however the demo ends.
-struct ChildDaemon {
-    child: Child,
-}
-
-impl ChildDaemon {
-    fn stop(&mut self) -> Option<std::process::ExitStatus> {
-        if let Ok(Some(st)) = self.child.try_wait() {
-            return Some(st);
-        }
-        if let Ok(pid) = i32::try_from(self.child.id()) {
-            // SAFETY: plain kill(2) on the pid of our own child, which has not been reaped.
-            unsafe {
-                libc::kill(pid, libc::SIGTERM);
-            }
-        }
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(5) {
-            if let Ok(Some(st)) = self.child.try_wait() {
-                return Some(st);
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = self.child.kill();
-        self.child.wait().ok()
-    }
-}
-
-impl Drop for ChildDaemon {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
-/// Whether `hatnd` was linked from the same service and engine code as this executable:
-/// `cargo run -p hatn` rebuilds only hatn (and the hatnd *library* it links), so a hatnd
-/// binary beside it may be older than those sources (even of another wire layout). In a cargo
-/// target directory that shows as a hatnd older than the newest `libhatnd`/`libhatn_core`
-/// rlib; an installed pair (no `deps/` beside it) is taken as built together.
-fn is_current(hatnd: &Path, exe: &Path) -> bool {
-    let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    let Some(built) = mtime(hatnd) else {
-        return false;
-    };
-    let Some(deps) = exe.parent().map(|d| d.join("deps")) else {
-        return true;
-    };
-    let Ok(entries) = std::fs::read_dir(&deps) else {
-        return true;
-    };
-    let newest_lib = entries
-        .filter_map(Result::ok)
-        .filter(|e| {
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            (name.starts_with("libhatnd-") || name.starts_with("libhatn_core-"))
-                && name.ends_with(".rlib")
-        })
-        .filter_map(|e| mtime(&e.path()))
-        .max();
-    newest_lib.is_none_or(|lib| built >= lib)
-}
-
-/// Starts hatnd beside the current executable when it is as new as this one, else (none
-/// there, e.g. after `cargo run --bin hatn`, or an older one) this executable in daemon mode:
-/// the same service code.
-fn start_daemon(
-    prefix: &str,
-    map: Option<&Path>,
-    model: Option<&Path>,
-) -> anyhow::Result<(ChildDaemon, String)> {
-    let exe = std::env::current_exe().context("finding the current executable")?;
-    let hatnd = exe.with_file_name(format!("hatnd{}", std::env::consts::EXE_SUFFIX));
-    let mut cmd;
-    let how;
-    if hatnd.is_file() && is_current(&hatnd, &exe) {
-        cmd = Command::new(&hatnd);
-        cmd.args(["--prefix", prefix, "--log", "warn"]);
-        if let Some(m) = map {
-            cmd.arg("--map").arg(m);
-        }
-        if let Some(m) = model {
-            cmd.arg("--model").arg(m);
-        }
-        how = hatnd.display().to_string();
-    } else {
-        cmd = Command::new(&exe);
-        cmd.args(["demo", "--serve-prefix", prefix]);
-        if let Some(m) = map {
-            cmd.arg("--map").arg(m);
-        }
-        if let Some(m) = model {
-            cmd.arg("--serve-model").arg(m);
-        }
-        how = if hatnd.is_file() {
-            format!(
-                "{} (daemon mode; the hatnd beside it is older)",
-                exe.display()
-            )
-        } else {
-            format!("{} (daemon mode; no hatnd beside it)", exe.display())
-        };
-    }
-    let child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| format!("starting {how}"))?;
-    Ok((ChildDaemon { child }, how))
 }
 
 /// The default model's files, compiled in so the demo works from any directory.
@@ -212,30 +102,6 @@ fn write_builtin_model(dir: &Path) -> anyhow::Result<PathBuf> {
         std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(dir.to_path_buf())
-}
-
-/// Daemon mode: what hatnd does, inside this binary.
-fn serve_child(prefix: &str, map: Option<PathBuf>, model: Option<PathBuf>) -> anyhow::Result<()> {
-    // Problems only, as `hatnd --log warn` would print them.
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new("warn"))
-        .with_writer(std::io::stderr)
-        .try_init();
-    let settings = Settings {
-        prefix: Some(prefix.to_owned()),
-        map,
-        model,
-        ..Settings::default()
-    };
-    let loaded = service::load(ServiceConfig::resolve(settings)?)?;
-    service::run(
-        loaded,
-        RunOptions {
-            handle_signals: true,
-            stop: None,
-        },
-    )?;
-    Ok(())
 }
 
 /// The scene to replay.
@@ -348,7 +214,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     // iceoryx2's own console log: problems only.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     if let Some(prefix) = &args.serve_prefix {
-        return serve_child(prefix, args.map.clone(), args.serve_model.clone());
+        return serve_child(
+            prefix,
+            args.map.clone(),
+            args.serve_model.clone(),
+            &args.serve_arg,
+        );
     }
     let out = args
         .out
@@ -383,7 +254,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
 
     let prefix = format!("hatn-demo-{}", std::process::id());
-    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref(), model_dir.as_deref())?;
+    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref(), model_dir.as_deref(), &[])?;
     let client = Client::connect(&ClientConfig {
         timeout: Duration::from_secs(20),
         ..ClientConfig::new(prefix.clone())

@@ -3,6 +3,8 @@
 use clap::{Parser, Subcommand};
 use hatn_core::learned::adapt::MekfConfig;
 
+pub mod bench;
+pub mod daemon;
 pub mod demo;
 pub mod eval;
 pub mod inspect;
@@ -16,7 +18,7 @@ pub mod train;
 #[command(
     name = "hatn",
     version,
-    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo"
+    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo, bench"
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -39,6 +41,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Simulate a scene, start hatnd, replay it through the client, and summarise.
     Demo(demo::DemoArgs),
+    /// Measure the per-tick latency and the IPC overhead.
+    Bench(bench::BenchArgs),
 }
 
 /// `--origin LAT,LON` (degrees): the projection origin of a map, instead of the map's own.
@@ -55,6 +59,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Train(a) => train::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
 
