@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use hatn_core::learned::adapt::MekfConfig;
 
 pub mod bench;
+pub mod daemon;
 pub mod demo;
 pub mod eval;
 pub mod inspect;
@@ -17,7 +18,7 @@ pub mod train;
 #[command(
     name = "hatn",
     version,
-    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo"
+    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo, bench"
 )]
 pub struct Cli {
     #[command(subcommand)]

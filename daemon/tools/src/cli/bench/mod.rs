@@ -64,12 +64,16 @@ pub struct BenchArgs {
     pub ticks: usize,
     #[arg(long, default_value_t = 20)]
     pub warm_up: usize,
-    /// Measured IPC round trips (through hatnd, and of the raw iceoryx2 floor).
-    #[arg(long, default_value_t = 300)]
-    pub rounds: usize,
+    /// Measured IPC round trips (after a warm-up), through hatnd and through the raw
+    /// iceoryx2 floor each.
+    #[arg(long, default_value_t = 500)]
+    pub ipc_rounds: usize,
     /// Skip the IPC measurement.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "ipc_only")]
     pub no_ipc: bool,
+    /// Measure only the IPC round trip (at the stage vehicle count), no engine ticks.
+    #[arg(long)]
+    pub ipc_only: bool,
     /// Write the tick-latency distribution (64 and 128 vehicles, one and two threads) as PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -115,6 +119,9 @@ pub struct BenchReport {
     pub stage_vehicles: usize,
     /// p50 per stage of a 64-vehicle tick, CPU time on one thread.
     pub stages_us: BTreeMap<String, f64>,
+    /// Floating-point operations of one tick at `stage_vehicles` (mean)...
+    pub flops_per_tick: Option<f64>,
+    /// ...the same at 64 vehicles (null when `--vehicles` leaves 64 out).
     pub flops_per_tick_64: Option<f64>,
     /// `flops_per_tick_64` over the time of the networks and filters (SGN, EDN, MEKF).
     pub model_gflops_64: Option<f64>,
@@ -404,6 +411,7 @@ fn report(
         allocations_per_tick: PerVehicles::new(),
         stage_vehicles: stage_vehicles(&args.vehicles),
         stages_us: BTreeMap::new(),
+        flops_per_tick: None,
         flops_per_tick_64: None,
         model_gflops_64: None,
         bytes_per_vehicle: None,
@@ -445,7 +453,8 @@ fn report(
                 let flops: Vec<u64> = run.samples.iter().filter_map(|s| s.flops).collect();
                 if !flops.is_empty() {
                     let mean = flops.iter().sum::<u64>() as f64 / flops.len() as f64;
-                    r.flops_per_tick_64 = Some(mean);
+                    r.flops_per_tick = Some(mean);
+                    r.flops_per_tick_64 = (*n == STAGE_VEHICLES).then_some(mean);
                     let model_ns: u64 = run
                         .samples
                         .iter()
@@ -554,8 +563,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<BenchReport> {
     let traffic = load_traffic(args)?;
     let served = load_served(args, scratch)?;
-    let runs = measure(args, &traffic, &served)?;
-    if let Some(p) = &args.plot {
+    let runs = if args.ipc_only {
+        Runs::new()
+    } else {
+        measure(args, &traffic, &served)?
+    };
+    if let Some(p) = args.plot.as_ref().filter(|_| !args.ipc_only) {
         let title = format!("tick latency, {} ({})", traffic.name, machine().cpu);
         plot(p, &runs, &title)?;
     }
@@ -575,7 +588,7 @@ fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<B
             map: Some(map.as_path()),
             model,
             adapt,
-            rounds: args.rounds,
+            rounds: args.ipc_rounds,
             fill: &mut fill,
         })?)
     };
@@ -622,7 +635,7 @@ pub fn table(r: &BenchReport) -> String {
             out += &format!("  {k:<18} {v:>9.0}us\n");
         }
     }
-    if let Some(f) = r.flops_per_tick_64 {
+    if let Some(f) = r.flops_per_tick {
         out += &format!(
             "work of a {}-vehicle tick: {:.1} MFLOP ({:.1} GFLOP/s in the networks and filters)\n",
             r.stage_vehicles,
