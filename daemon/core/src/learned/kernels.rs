@@ -40,7 +40,7 @@ pub fn tanh(x: f32) -> f32 {
 
 /// Whether this CPU runs the AVX2 builds (std caches the detection).
 #[cfg(target_arch = "x86_64")]
-fn wide() -> bool {
+pub(crate) fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 

@@ -103,6 +103,24 @@ impl Mekf {
     }
 
     pub fn update(&mut self, h: &[f32], e: &[f32]) -> Update {
+        #[cfg(target_arch = "x86_64")]
+        if crate::learned::kernels::wide() {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { self.update_wide(h, e) };
+        }
+        self.update_body(h, e)
+    }
+
+    /// [`Mekf::update`] compiled for AVX2 and FMA (four f64 lanes; the same arithmetic, in
+    /// the same order, as the portable build).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn update_wide(&mut self, h: &[f32], e: &[f32]) -> Update {
+        self.update_body(h, e)
+    }
+
+    #[inline(always)]
+    fn update_body(&mut self, h: &[f32], e: &[f32]) -> Update {
         let n = self.theta.len();
         let m = e.len();
         if m == 0
@@ -187,6 +205,7 @@ impl Mekf {
 
 /// `a · b` in four independent sums, so it pipelines and vectorises (a single running sum
 /// must add in order).
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let (a4, a_rest) = a.split_at(a.len() - a.len() % 4);
