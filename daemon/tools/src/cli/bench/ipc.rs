@@ -66,6 +66,11 @@ pub struct IpcReport {
     /// publishing the frame (loaning and zeroing it, as hatnd does inside `compute_ns`).
     pub raw_iceoryx2_p50_us: f64,
     pub raw_iceoryx2_p99_us: f64,
+    /// The same floor with an echo busy for `echo_hold_us` (hatnd's median compute) before
+    /// each answer, so the waiting client sleeps as long as it does on hatnd.
+    pub raw_iceoryx2_held_p50_us: f64,
+    pub raw_iceoryx2_held_p99_us: f64,
+    pub echo_hold_us: f64,
     /// How hatnd was started (the hatnd binary, or `hatn` in daemon mode).
     pub daemon: String,
 }
@@ -115,18 +120,12 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
     }
 
     let exe = std::env::current_exe().context("finding the current executable")?;
-    let mut ping = RawPing::start(&exe, &format!("{prefix}-raw"))?;
-    let mut raw = histogram()?;
-    for i in 0..WARMUP_ROUNDS + opts.rounds {
-        let r = ping.round_trip(opts.fill, ANSWER_TIMEOUT)?;
-        if i >= WARMUP_ROUNDS {
-            record(
-                &mut raw,
-                r.latency.saturating_sub(Duration::from_nanos(r.compute_ns)),
-            )?;
-        }
-    }
-    ping.finish()?;
+    let raw = raw_floor(&exe, &prefix, "raw", Duration::ZERO, opts.rounds, opts.fill)?;
+    // The same echo, busy for hatnd's median compute before it answers: the waiting side then
+    // sleeps as long as it does on hatnd, and on a virtual machine an idle vCPU's wake-up
+    // costs far more than the transport (that cost is the platform's, not hatnd's).
+    let hold = Duration::from_nanos(hatnd.compute.value_at_quantile(0.5));
+    let held = raw_floor(&exe, &prefix, "held", hold, opts.rounds, opts.fill)?;
 
     let us = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1e3;
     Ok(IpcReport {
@@ -139,8 +138,36 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
         overhead_p99_us: us(&hatnd.overhead, 0.99),
         raw_iceoryx2_p50_us: us(&raw, 0.5),
         raw_iceoryx2_p99_us: us(&raw, 0.99),
+        raw_iceoryx2_held_p50_us: us(&held, 0.5),
+        raw_iceoryx2_held_p99_us: us(&held, 0.99),
+        echo_hold_us: hold.as_nanos() as f64 / 1e3,
         daemon: how,
     })
+}
+
+/// The floor's round trips (minus the echo's own time) through an echo that works for `hold`
+/// before answering each snapshot.
+fn raw_floor(
+    exe: &Path,
+    prefix: &str,
+    leaf: &str,
+    hold: Duration,
+    rounds: usize,
+    fill: &mut dyn FnMut(u64, &mut PerceptionSnapshot),
+) -> anyhow::Result<Histogram<u64>> {
+    let mut ping = RawPing::start_holding(exe, &format!("{prefix}-{leaf}"), hold)?;
+    let mut raw = histogram()?;
+    for i in 0..WARMUP_ROUNDS + rounds {
+        let r = ping.round_trip(fill, ANSWER_TIMEOUT + hold)?;
+        if i >= WARMUP_ROUNDS {
+            record(
+                &mut raw,
+                r.latency.saturating_sub(Duration::from_nanos(r.compute_ns)),
+            )?;
+        }
+    }
+    ping.finish()?;
+    Ok(raw)
 }
 
 /// Nanoseconds, 1 ns to 60 s, three significant digits.
@@ -369,6 +396,11 @@ impl RawPing {
     /// Creates the services under `prefix`, starts `exe bench --serve-pong PREFIX` (a `hatn`
     /// binary) and waits until it answers.
     pub fn start(exe: &Path, prefix: &str) -> anyhow::Result<Self> {
+        Self::start_holding(exe, prefix, Duration::ZERO)
+    }
+
+    /// [`RawPing::start`] with an echo that works (spins) for `hold` before each answer.
+    pub fn start_holding(exe: &Path, prefix: &str, hold: Duration) -> anyhow::Result<Self> {
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let node = NodeBuilder::new()
             // A measurement must not take the application's SIGINT/SIGTERM.
@@ -379,6 +411,7 @@ impl RawPing {
         let ports = RawPorts::open(&node, prefix, PONG_SIZE, PING_SIZE)?;
         let child = Command::new(exe)
             .args(["bench", "--serve-pong", prefix])
+            .arg(format!("--serve-pong-hold-ns={}", hold.as_nanos()))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -534,7 +567,7 @@ fn parent_pid() -> i32 {
 /// The echo of the raw floor (`hatn bench --serve-pong PREFIX`): answers the newest snapshot
 /// with a frame carrying its seq as `source_seq`, as hatnd's loop does, until a stop snapshot,
 /// SIGINT/SIGTERM, its parent going away, or [`ECHO_IDLE_LIMIT`] without input.
-pub fn serve_pong(prefix: &str) -> anyhow::Result<()> {
+pub fn serve_pong(prefix: &str, hold: Duration) -> anyhow::Result<()> {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let parent = parent_pid();
     let node = NodeBuilder::new()
@@ -573,6 +606,10 @@ pub fn serve_pong(prefix: &str) -> anyhow::Result<()> {
         let (source_seq, stamp_ns) = (snapshot.payload().seq, snapshot.payload().stamp_ns);
         if source_seq == STOP_SEQ {
             return Ok(());
+        }
+        // Busy, as a daemon computing its tick is (a sleep would idle the CPU instead).
+        while taken.elapsed() < hold {
+            std::hint::spin_loop();
         }
         let mut frame = ports
             .publisher

@@ -83,9 +83,12 @@ pub struct BenchArgs {
     /// Map of --tracks.
     #[arg(long)]
     pub map: Option<PathBuf>,
-    /// The raw iceoryx2 echo child of the IPC measurement.
+    /// The raw iceoryx2 echo child of the IPC measurement...
     #[arg(long, hide = true)]
     pub serve_pong: Option<String>,
+    /// ...and how long it works before each answer, ns.
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub serve_pong_hold_ns: u64,
 }
 
 /// Microseconds keyed by vehicle count.
@@ -132,6 +135,8 @@ pub struct BenchReport {
     pub bytes_per_vehicle_grown: Option<f64>,
     pub ipc_overhead_p99_us: Option<f64>,
     pub raw_iceoryx2_p99_us: Option<f64>,
+    /// The floor with the echo busy for hatnd's median compute (the same wait for the client).
+    pub raw_iceoryx2_held_p99_us: Option<f64>,
     pub ipc: Option<ipc::IpcReport>,
     pub wall_s: f64,
 }
@@ -419,6 +424,7 @@ fn report(
         bytes_per_vehicle_grown: None,
         ipc_overhead_p99_us: ipc.as_ref().map(|i| i.overhead_p99_us),
         raw_iceoryx2_p99_us: ipc.as_ref().map(|i| i.raw_iceoryx2_p99_us),
+        raw_iceoryx2_held_p99_us: ipc.as_ref().map(|i| i.raw_iceoryx2_held_p99_us),
         ipc,
         wall_s: 0.0,
     };
@@ -537,7 +543,10 @@ fn load_traffic(args: &BenchArgs) -> anyhow::Result<Traffic> {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(prefix) = &args.serve_pong {
-        return ipc::serve_pong(prefix);
+        return ipc::serve_pong(
+            prefix,
+            std::time::Duration::from_nanos(args.serve_pong_hold_ns),
+        );
     }
     anyhow::ensure!(args.ticks > 0, "--ticks must be positive");
     anyhow::ensure!(
@@ -653,7 +662,7 @@ pub fn table(r: &BenchReport) -> String {
     }
     if let Some(i) = &r.ipc {
         out += &format!(
-            "IPC ({} vehicles, {} rounds): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us; raw iceoryx2 p50 {:.0}us p99 {:.0}us\n",
+            "IPC ({} vehicles, {} rounds): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us; raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
             r.stage_vehicles,
             i.rounds,
             i.latency_p50_us,
@@ -661,7 +670,10 @@ pub fn table(r: &BenchReport) -> String {
             i.overhead_p50_us,
             i.overhead_p99_us,
             i.raw_iceoryx2_p50_us,
-            i.raw_iceoryx2_p99_us
+            i.raw_iceoryx2_p99_us,
+            i.echo_hold_us,
+            i.raw_iceoryx2_held_p50_us,
+            i.raw_iceoryx2_held_p99_us
         );
     }
     out += &format!("wall time {:.1} s\n", r.wall_s);
