@@ -29,17 +29,27 @@ struct Counting;
 
 static ALLOCS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
+thread_local! {
+    /// This thread's allocations (const-initialised: reading it never allocates).
+    static HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+fn count_one() {
+    ALLOCS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let _ = HERE.try_with(|c| c.set(c.get() + 1));
+}
+
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        count_one();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        count_one();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -251,4 +261,87 @@ fn the_adapted_model_loop_allocates_nothing_after_warm_up() {
             inputs.len()
         );
     }
+}
+
+/// hatnd's whole service loop (receive, tick, publish the frame and the heartbeat, wait),
+/// with a client publishing snapshots and waiting for every frame in the same process:
+/// after warm-up, neither side allocates anything of its own. path_cv on the simulated
+/// intersection, two threads. iceoryx2 0.10 itself allocates one small shared state per loaned
+/// sample (`Publisher::loan_uninit` -> `ChunkMutSharedState::new` -> `Rc::new`), so a round
+/// trip costs exactly its three loans: the frame and the heartbeat in hatnd, the snapshot in
+/// the client; anything more is hatn's.
+#[test]
+fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
+    use hatn::cli::bench::traffic::Traffic;
+    use hatn_client::{Client, ClientConfig};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let traffic = Traffic::simulated().unwrap();
+    let dir = std::env::temp_dir().join(format!("hatn-alloc-free-{}", std::process::id()));
+    let map = traffic.map_file(&dir).unwrap();
+    let prefix = format!("hatn-alloc-free-{}", std::process::id());
+    let settings = hatnd::Settings {
+        prefix: Some(prefix.clone()),
+        map: Some(map),
+        threads: Some(2),
+        // Dead-node cleanup is housekeeping every few seconds, not part of a tick.
+        cleanup_every_s: Some(3600.0),
+        ..hatnd::Settings::default()
+    };
+    let loaded = hatnd::load(hatnd::ServiceConfig::resolve(settings).unwrap()).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let daemon = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let opts = hatnd::RunOptions {
+                handle_signals: false,
+                stop: Some(stop),
+            };
+            hatnd::run(loaded, opts).unwrap();
+        })
+    };
+    let mut client = Client::connect(&ClientConfig {
+        timeout: Duration::from_secs(20),
+        ..ClientConfig::new(prefix)
+    })
+    .unwrap();
+    let mut s = parallel_lanes(1, 0);
+    let round = |k: u64, client: &mut Client, s: &mut PerceptionSnapshot| {
+        assert_eq!(fill_from_tracks(s, k, 64, &traffic.tracks), 64);
+        client.publish(s).unwrap();
+        loop {
+            match client.wait_next(Duration::from_secs(10)).unwrap() {
+                Some(f) if f.source_seq == k => {
+                    assert_eq!(f.len, 64);
+                    break;
+                }
+                Some(_) => continue,
+                None => panic!("no frame for snapshot {k}"),
+            }
+        }
+    };
+    for k in 1..=100 {
+        round(k, &mut client, &mut s);
+    }
+    let client_before = HERE.with(|c| c.get());
+    let n = allocations_during(|| {
+        for k in 101..=300 {
+            round(k, &mut client, &mut s);
+        }
+    });
+    let on_client = HERE.with(|c| c.get()) - client_before;
+    stop.store(true, Ordering::Relaxed);
+    daemon.join().unwrap();
+    drop(client);
+    let _ = std::fs::remove_dir_all(&dir);
+    // Three loans per round trip (see above), one of them the client's.
+    assert!(
+        n <= 3 * 200 && on_client <= 200,
+        "{n} allocations in 200 round trips through the service loop, {on_client} on the \
+         client's thread: more than iceoryx2's one per loaned sample"
+    );
 }

@@ -205,15 +205,16 @@ impl Client {
         stamp_ns: u64,
     ) -> Result<SnapshotLoan<'_>, ClientError> {
         self.ensure_ports()?;
-        let prefix = self.config.prefix.clone();
+        // The prefix is borrowed, never copied: publishing allocates nothing.
+        let prefix = &self.config.prefix;
         let Some(ports) = self.ports.as_mut() else {
             return Err(ClientError::Timeout {
-                prefix,
+                prefix: prefix.clone(),
                 waited: Duration::ZERO,
             });
         };
         if ports.perception.is_none() {
-            ports.perception = Some(open_perception(&self.node, &prefix)?);
+            ports.perception = Some(open_perception(&self.node, prefix)?);
         }
         let Some(perception) = ports.perception.as_ref() else {
             return Err(ClientError::ipc("opening perception", "not open"));
