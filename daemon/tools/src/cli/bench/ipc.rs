@@ -388,6 +388,8 @@ pub struct RawPing {
     seq: u64,
     echo: ChildDaemon,
     finished: bool,
+    /// How long the echo works before each answer.
+    hold: Duration,
     // Last: the ports must go before their node.
     _node: Node<Ipc>,
 }
@@ -422,6 +424,7 @@ impl RawPing {
             seq: 0,
             echo: ChildDaemon::adopt(child),
             finished: false,
+            hold,
             _node: node,
         };
         ping.handshake()?;
@@ -443,8 +446,10 @@ impl RawPing {
             let seq = HELLO_SEQ + i;
             i += 1;
             self.send(seq, &mut |_, _| {})?;
+            // Each answer takes the echo's hold: a hello answered after the next was sent would
+            // never match.
             if self
-                .answer(seq, Instant::now() + Duration::from_millis(50))?
+                .answer(seq, Instant::now() + Duration::from_millis(50) + self.hold)?
                 .is_some()
             {
                 return Ok(());

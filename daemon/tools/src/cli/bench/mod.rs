@@ -218,7 +218,9 @@ fn run_ticks<P: Probed>(
         .context("starting the engine's second thread")?;
     let created = crate::heap::live_bytes();
     let mut samples = Vec::with_capacity(ticks);
-    let mut after_warm_up = None;
+    // Without warm-up ticks, what serving grows shows only once the engine has run: measured
+    // as of its creation (nothing grown yet).
+    let mut after_warm_up = if warm_up == 0 { created } else { None };
     for k in 1..=(warm_up + ticks) as u64 {
         let wrote = traffic.fill(snap, k, n);
         let probe = P::probe(&engine);
