@@ -94,14 +94,15 @@ impl Mekf {
         }
     }
 
-    /// One correction from the error `e` (observed − predicted, m, `m` values) of a prediction
-    /// whose Jacobian was `h` (`m × n`, row-major).
-    /// Floating-point operations of one update with `m` outputs over `n` parameters: P Hᵀ,
-    /// H P Hᵀ, the gain, θ and P (the Cholesky factor of the m × m matrix is negligible).
+    /// Floating-point operations of one update with `m` outputs over `n` parameters: H P,
+    /// H P Hᵀ (its lower half), the gain's solve, θ, and P's upper triangle (the Cholesky
+    /// factor of the m × m matrix is negligible).
     pub fn update_flops(n: usize, m: usize) -> u64 {
-        (2 * n * n * m + 2 * m * m * n + 2 * n * m * m + 2 * n * m + 2 * n * n * m) as u64
+        (2 * n * n * m + m * (m + 1) * n + 2 * n * m * m + 2 * n * m + n * (n + 1) * m) as u64
     }
 
+    /// One correction from the error `e` (observed − predicted, m, `m` values) of a prediction
+    /// whose Jacobian was `h` (`m × n`, row-major).
     pub fn update(&mut self, h: &[f32], e: &[f32]) -> Update {
         #[cfg(target_arch = "x86_64")]
         if crate::learned::kernels::wide() {

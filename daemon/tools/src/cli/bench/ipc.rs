@@ -24,8 +24,7 @@ use crate::cli::daemon::{ChildDaemon, start_daemon};
 
 type Ipc = ipc::Service;
 
-/// Perception stamps step by this (10 Hz), as hatn_e2e's `TICK_NS`.
-pub const TICK_NS: u64 = 100_000_000;
+pub use super::traffic::TICK_NS;
 /// Round trips before measuring: hatnd's histories fill (T_H steps) and its model, caches and
 /// the shared-memory pages are warm.
 pub const WARMUP_ROUNDS: usize = 30;

@@ -278,14 +278,16 @@ fn run_ticks<P: Probed>(
     })
 }
 
-/// Nearest-rank percentile `q` (0..=1) of `v` (sorted here), µs.
-fn percentile_us(v: &mut [u64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
+/// Nearest-rank percentile `q` (0..=1) of `v` (sorted here); `None` when empty.
+fn percentile(v: &mut [u64], q: f64) -> Option<u64> {
     v.sort_unstable();
-    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[rank - 1] as f64 / 1e3
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1));
+    v.get(rank - 1).copied()
+}
+
+/// [`percentile`] of nanoseconds, in µs (NaN when empty).
+fn percentile_us(v: &mut [u64], q: f64) -> f64 {
+    percentile(v, q).map_or(f64::NAN, |ns| ns as f64 / 1e3)
 }
 
 fn p50_of(samples: &[TickSample], f: impl Fn(&TickSample) -> u64) -> f64 {
@@ -451,10 +453,8 @@ fn report(
                 .iter()
                 .filter_map(|s| s.allocations.map(|a| a as u64))
                 .collect();
-            if !allocs.is_empty() {
-                // Counts, not microseconds: undo percentile_us's scaling.
-                let median = percentile_us(&mut allocs, 0.5) * 1e3;
-                r.allocations_per_tick.insert(key, median.round());
+            if let Some(median) = percentile(&mut allocs, 0.5) {
+                r.allocations_per_tick.insert(key, median as f64);
             }
             if *n == r.stage_vehicles {
                 r.stages_us = stages_of(&run.samples);
