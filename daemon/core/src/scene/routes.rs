@@ -65,6 +65,10 @@ pub struct Routing<'a> {
     oracle: Vec<Option<TrackPath>>,
     inferred: HashMap<(usize, i64), Option<PathId>>,
     projected: HashMap<(usize, PathId), Arc<[Frenet]>>,
+    /// Routes already inferred at `seed_frame`, one per track (see [`Routing::inferred_seeded`]),
+    /// read in place rather than copied into the caches.
+    seed: &'a [Option<TrackPath>],
+    seed_frame: i64,
 }
 
 impl<'a> Routing<'a> {
@@ -94,6 +98,8 @@ impl<'a> Routing<'a> {
             oracle,
             inferred: HashMap::new(),
             projected: HashMap::new(),
+            seed: &[],
+            seed_frame: i64::MIN,
         }
     }
 
@@ -106,6 +112,8 @@ impl<'a> Routing<'a> {
             oracle: Vec::new(),
             inferred: HashMap::new(),
             projected: HashMap::new(),
+            seed: &[],
+            seed_frame: i64::MIN,
         }
     }
 
@@ -113,30 +121,20 @@ impl<'a> Routing<'a> {
         self.mode
     }
 
-    /// The inferred route at `frame` of every track (`None` where it has none there), to seed
-    /// other routings of the same recording with [`Routing::inferred_seeded`].
-    pub fn infer_all(map: &'a Map, rec: &'a Recording, frame: i64) -> Vec<Option<TrackPath>> {
-        let mut r = Self::inferred(map, rec);
-        (0..rec.tracks.len()).map(|t| r.route(t, frame)).collect()
-    }
-
-    /// Inferred routes, with those of `seed` (from [`Routing::infer_all`] at `frame`) already
-    /// known, so routings built per vehicle on several threads share that work.
+    /// Inferred routes, with those of `seed` (`seed[t]`: track t's inferred route at `frame`,
+    /// `None` where it has none) already known, so routings built per vehicle on several
+    /// threads share that work. The seed is read in place: building one costs nothing.
     pub fn inferred_seeded(
         map: &'a Map,
         rec: &'a Recording,
         frame: i64,
-        seed: &[Option<TrackPath>],
+        seed: &'a [Option<TrackPath>],
     ) -> Self {
-        let mut r = Self::inferred(map, rec);
-        for (t, route) in seed.iter().enumerate() {
-            r.inferred
-                .insert((t, frame), route.as_ref().map(|p| p.path));
-            if let Some(p) = route {
-                r.projected.insert((t, p.path), p.frenet.clone());
-            }
+        Self {
+            seed,
+            seed_frame: frame,
+            ..Self::inferred(map, rec)
         }
-        r
     }
 
     /// The path of `track` as known at `frame` (the frame is ignored by the oracle).
@@ -144,6 +142,11 @@ impl<'a> Routing<'a> {
         match self.mode {
             RouteMode::Oracle => self.oracle.get(track).cloned().flatten(),
             RouteMode::Inferred => {
+                if frame == self.seed_frame
+                    && let Some(seeded) = self.seed.get(track)
+                {
+                    return seeded.clone();
+                }
                 let path = match self.inferred.get(&(track, frame)) {
                     Some(p) => *p,
                     None => {
@@ -168,6 +171,11 @@ impl<'a> Routing<'a> {
 
     /// The whole of `track` projected onto `path` (cached).
     pub fn on_path(&mut self, track: usize, path: PathId) -> Arc<[Frenet]> {
+        if let Some(Some(seeded)) = self.seed.get(track)
+            && seeded.path == path
+        {
+            return seeded.frenet.clone();
+        }
         if let Some(f) = self.projected.get(&(track, path)) {
             return f.clone();
         }
