@@ -12,11 +12,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use criterion::BenchmarkGroup;
+use criterion::measurement::WallTime;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use hatn::cli::bench::ipc::{HatnPair, RawPing};
-use hatn::sim::{SimConfig, simulate};
+use hatn::cli::bench::ipc::{HatnPair, RawPing, Round};
+use hatn::cli::bench::traffic::Traffic;
 use hatn_benches::{TICK_NS, fill_from_tracks, parallel_lanes, simulated_vehicles};
 use hatn_client::{Client, ClientConfig};
+use hatn_types::PerceptionSnapshot;
 use hatnd::{self as service, RunOptions, ServiceConfig, Settings};
 
 /// A service loop on its own thread; stopped and joined on drop.
@@ -102,34 +105,46 @@ fn round_trip(c: &mut Criterion) {
 }
 
 /// The simulated intersection's map written to a file of its own, for a hatnd child.
-fn simulated_map_file() -> std::path::PathBuf {
-    let sim = match simulate(&SimConfig {
-        duration_s: 60.0,
-        ..SimConfig::default()
-    }) {
-        Ok(s) => s,
-        Err(e) => panic!("simulating: {e}"),
-    };
-    let dir = std::env::temp_dir().join(format!("hatn-bench-ipc-{}", std::process::id()));
-    if let Err(e) = std::fs::create_dir_all(&dir) {
-        panic!("creating {}: {e}", dir.display());
-    }
-    let path = dir.join(format!("{}.osm", sim.scene_name));
-    if let Err(e) = std::fs::write(&path, &sim.osm) {
-        panic!("writing {}: {e}", path.display());
-    }
-    path
-}
+/// One round trip of a measured pair: fills the snapshot (through the callback), publishes
+/// it and returns what the answer took.
+type RoundTrip<'a> =
+    dyn FnMut(&mut dyn FnMut(u64, &mut PerceptionSnapshot)) -> anyhow::Result<Round> + 'a;
 
-/// `iters` round trips of `one`, timed by `one` itself (publish -> answer seen).
-fn timed(iters: u64, mut one: impl FnMut() -> Duration) -> Duration {
-    (0..iters).map(|_| one()).sum()
+/// `round_trip` at `n` vehicles as criterion's `id/n`, timed by the round trips themselves
+/// (publish -> answer seen), so filling the snapshot is not counted.
+fn bench_round_trips(
+    g: &mut BenchmarkGroup<'_, WallTime>,
+    id: &str,
+    n: usize,
+    tracks: &[Vec<hatn_types::AgentState>],
+    round_trip: &mut RoundTrip<'_>,
+) {
+    let mut fill = |k: u64, s: &mut PerceptionSnapshot| {
+        fill_from_tracks(s, k, n, tracks);
+    };
+    g.bench_with_input(BenchmarkId::new(id, n), &n, |b, _| {
+        b.iter_custom(|iters| {
+            (0..iters)
+                .map(|_| match round_trip(&mut fill) {
+                    Ok(r) => r.latency,
+                    Err(e) => panic!("{e:#}"),
+                })
+                .sum()
+        })
+    });
 }
 
 fn cross_process(c: &mut Criterion) {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let (_, tracks) = simulated_vehicles();
-    let map = simulated_map_file();
+    let traffic = match Traffic::simulated() {
+        Ok(t) => t,
+        Err(e) => panic!("{e:#}"),
+    };
+    let dir = std::env::temp_dir().join(format!("hatn-bench-ipc-{}", std::process::id()));
+    let map = match traffic.map_file(&dir) {
+        Ok(m) => m,
+        Err(e) => panic!("{e:#}"),
+    };
     let prefix = format!("hatn-bench-xproc-{}", std::process::id());
     let map_arg = map.display().to_string();
     let mut daemon = hatn_e2e::Daemon::start_with(&prefix, &["--map", &map_arg]);
@@ -139,25 +154,15 @@ fn cross_process(c: &mut Criterion) {
     };
     let mut g = c.benchmark_group("ipc_cross_process");
     for n in [8usize, 128] {
-        let mut fill = |k: u64, s: &mut hatn_types::PerceptionSnapshot| {
-            fill_from_tracks(s, k, n, &tracks);
-        };
-        g.bench_with_input(BenchmarkId::new("hatnd", n), &n, |b, _| {
-            b.iter_custom(|iters| {
-                timed(iters, || {
-                    match pair.round_trip(&mut fill, Duration::from_secs(5)) {
-                        Ok(r) => r.latency,
-                        Err(e) => panic!("{e:#}"),
-                    }
-                })
-            })
+        bench_round_trips(&mut g, "hatnd", n, &traffic.tracks, &mut |fill| {
+            pair.round_trip(fill, Duration::from_secs(5))
         });
     }
     g.finish();
     drop(pair);
     // SIGTERM, so hatnd removes its services (a kill -9 would leave them in shared memory).
     daemon.terminate(Duration::from_secs(5));
-    let _ = std::fs::remove_dir_all(map.parent().unwrap_or(&map));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn raw_iceoryx2(c: &mut Criterion) {
@@ -173,18 +178,8 @@ fn raw_iceoryx2(c: &mut Criterion) {
             Ok(p) => p,
             Err(e) => panic!("{e:#}"),
         };
-        let mut fill = |k: u64, s: &mut hatn_types::PerceptionSnapshot| {
-            fill_from_tracks(s, k, n, &tracks);
-        };
-        g.bench_with_input(BenchmarkId::new("echo", n), &n, |b, _| {
-            b.iter_custom(|iters| {
-                timed(iters, || {
-                    match ping.round_trip(&mut fill, Duration::from_secs(5)) {
-                        Ok(r) => r.latency,
-                        Err(e) => panic!("{e:#}"),
-                    }
-                })
-            })
+        bench_round_trips(&mut g, "echo", n, &tracks, &mut |fill| {
+            ping.round_trip(fill, Duration::from_secs(5))
         });
         if let Err(e) = ping.finish() {
             panic!("{e:#}");

@@ -47,13 +47,5 @@ pub fn simulated_vehicles() -> (Arc<Map>, Vec<Vec<AgentState>>) {
     }
 }
 
-/// `n` vehicles at step `k`, as `hatn bench` replays them (see
-/// [`hatn::cli::bench::traffic::Traffic::fill`]). Returns how many it wrote.
-pub fn fill_from_tracks(
-    s: &mut PerceptionSnapshot,
-    k: u64,
-    n: usize,
-    tracks: &[Vec<AgentState>],
-) -> usize {
-    hatn::cli::bench::traffic::fill_from_tracks(s, k, n, tracks)
-}
+/// `n` vehicles at step `k`, as `hatn bench` replays them.
+pub use hatn::cli::bench::traffic::fill_from_tracks;

@@ -80,6 +80,12 @@ pub fn run(cmd: &mut Command, what: &str) -> Output {
         .stdin(Stdio::null())
         .output()
         .expect("starting a command");
+    assert_succeeded(&out, what);
+    out
+}
+
+/// Asserts that a finished command succeeded, showing its output when it did not.
+pub fn assert_succeeded(out: &Output, what: &str) {
     assert!(
         out.status.success(),
         "{what} failed ({}):\nstdout: {}\nstderr: {}",
@@ -87,7 +93,6 @@ pub fn run(cmd: &mut Command, what: &str) -> Output {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    out
 }
 
 /// The JSON a command printed on stdout.

@@ -65,13 +65,7 @@ fn bench_ipc_reports_sane_figures_and_leaves_nothing_behind() {
     // The bench names its services (and so its children's arguments) after its own pid.
     let prefix = format!("hatn-bench-{}-", child.id());
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "hatn bench failed ({}):\nstdout: {}\nstderr: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_succeeded(&out, "hatn bench --ipc-only --json");
     let v = json(&out, "hatn bench --ipc-only --json");
     assert_eq!(num(&v, &["ipc", "rounds"]), 20.0);
     assert!(
