@@ -14,7 +14,11 @@ pub fn exp(x: f32) -> f32 {
     // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer without a branch.
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let shifted = x * LOG2E + ROUND;
+    let n = shifted - ROUND;
+    // n as an integer, read from the low mantissa bits of `shifted` (an `as i32` cast
+    // saturates and checks for NaN lane by lane, which stops the loops from vectorising).
+    let n_int = shifted.to_bits() as i32 - ROUND.to_bits() as i32;
     let r = x - n * LN2_HI - n * LN2_LO;
     let mut p = 1.987_569_1e-4_f32;
     p = p * r + 1.398_199_9e-3;
@@ -23,7 +27,7 @@ pub fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let e = p * r * r + r + 1.0;
-    e * f32::from_bits(((n as i32 + 127) << 23) as u32)
+    e * f32::from_bits(((n_int + 127) << 23) as u32)
 }
 
 #[inline(always)]
@@ -76,14 +80,56 @@ fn tanh_body(v: &mut [f32]) {
     v.iter_mut().for_each(|x| *x = tanh(*x));
 }
 
-multiversion!(
-    /// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
-    matmul_add, matmul_wide, matmul_body,
-    (x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32])
-);
+/// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
+pub fn matmul_add(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        unsafe { matmul_wide(x, rows, d_in, w, d_out, y) };
+        return;
+    }
+    matmul_body::<Separate>(x, rows, d_in, w, d_out, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn matmul_wide(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+    matmul_body::<Fused>(x, rows, d_in, w, d_out, y)
+}
+
+/// `a b + c`: fused where the CPU has FMA (one instruction, one rounding), else a multiply
+/// and an add (`f32::mul_add` without the instruction is a slow library call). Rust never
+/// fuses `acc += a * b` on its own.
+trait MulAdd {
+    fn mul_add(a: f32, b: f32, c: f32) -> f32;
+}
+
+struct Fused;
+struct Separate;
+
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
+}
+
+impl MulAdd for Separate {
+    #[inline(always)]
+    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+        a * b + c
+    }
+}
 
 #[inline(always)]
-fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+fn matmul_body<M: MulAdd>(
+    x: &[f32],
+    rows: usize,
+    d_in: usize,
+    w: &[f32],
+    d_out: usize,
+    y: &mut [f32],
+) {
     // Four rows at a time share each load of W (the SGN runs a row per node and step).
     let mut r = 0;
     while r + 4 <= rows {
@@ -91,16 +137,17 @@ fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: 
         let ys = &mut y[r * d_out..(r + 4) * d_out];
         let mut o = 0;
         while o + 16 <= d_out {
-            block4::<16>(xs, d_in, w, d_out, o, ys);
+            block4::<M, 16>(xs, d_in, w, d_out, o, ys);
             o += 16;
         }
         while o + 8 <= d_out {
-            block4::<8>(xs, d_in, w, d_out, o, ys);
+            block4::<M, 8>(xs, d_in, w, d_out, o, ys);
             o += 8;
         }
-        while o < d_out {
-            block4::<1>(xs, d_in, w, d_out, o, ys);
-            o += 1;
+        for o in o..d_out {
+            for q in 0..4 {
+                ys[q * d_out + o] += column_dot::<M>(&xs[q * d_in..(q + 1) * d_in], w, d_out, o);
+            }
         }
         r += 4;
     }
@@ -112,27 +159,45 @@ fn matmul_body(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: 
         // 64 columns are eight AVX registers: enough independent sums to hide the FMA latency.
         let mut o = 0;
         while o + 64 <= d_out {
-            block::<64>(xr, w, d_out, o, yr);
+            block::<M, 64>(xr, w, d_out, o, yr);
             o += 64;
         }
         while o + 32 <= d_out {
-            block::<32>(xr, w, d_out, o, yr);
+            block::<M, 32>(xr, w, d_out, o, yr);
             o += 32;
         }
         while o + 8 <= d_out {
-            block::<8>(xr, w, d_out, o, yr);
+            block::<M, 8>(xr, w, d_out, o, yr);
             o += 8;
         }
-        while o < d_out {
-            block::<1>(xr, w, d_out, o, yr);
-            o += 1;
+        for o in o..d_out {
+            yr[o] += column_dot::<M>(xr, w, d_out, o);
         }
     }
 }
 
+/// Column `o` of one row's product, for the narrow tails (the EDN's two outputs, the insertion
+/// logit): eight partial sums, so the multiply-adds do not wait on each other.
+#[inline(always)]
+fn column_dot<M: MulAdd>(xr: &[f32], w: &[f32], d_out: usize, o: usize) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = xr.len() / 8;
+    for c in 0..chunks {
+        for (k, a) in acc.iter_mut().enumerate() {
+            let i = c * 8 + k;
+            *a = M::mul_add(xr[i], w[i * d_out + o], *a);
+        }
+    }
+    let mut sum = acc.iter().sum::<f32>();
+    for i in chunks * 8..xr.len() {
+        sum = M::mul_add(xr[i], w[i * d_out + o], sum);
+    }
+    sum
+}
+
 /// Columns `o .. o + B` of four consecutive rows' products.
 #[inline(always)]
-fn block4<const B: usize>(
+fn block4<M: MulAdd, const B: usize>(
     xs: &[f32],
     d_in: usize,
     w: &[f32],
@@ -144,16 +209,14 @@ fn block4<const B: usize>(
     for (q, a) in acc.iter_mut().enumerate() {
         a.copy_from_slice(&ys[q * d_out + o..q * d_out + o + B]);
     }
+    // No test for zero inputs here (as the one-row block has): building and testing the
+    // four-lane vector cost more than the eight multiply-adds it could skip.
     for i in 0..d_in {
         let a = [xs[i], xs[d_in + i], xs[2 * d_in + i], xs[3 * d_in + i]];
-        // Padding and unobserved inputs are exactly zero: skipping them is exact.
-        if a == [0.0; 4] {
-            continue;
-        }
         let wr = &w[i * d_out + o..i * d_out + o + B];
         for (acc, a) in acc.iter_mut().zip(a) {
             for k in 0..B {
-                acc[k] += a * wr[k];
+                acc[k] = M::mul_add(a, wr[k], acc[k]);
             }
         }
     }
@@ -164,7 +227,7 @@ fn block4<const B: usize>(
 
 /// Columns `o .. o + B` of one row's product.
 #[inline(always)]
-fn block<const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usize, yr: &mut [f32]) {
+fn block<M: MulAdd, const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usize, yr: &mut [f32]) {
     let mut acc = [0.0f32; B];
     acc.copy_from_slice(&yr[o..o + B]);
     for (i, &a) in xr.iter().enumerate() {
@@ -174,7 +237,7 @@ fn block<const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usize, yr: &mut
         }
         let wr = &w[i * d_out + o..i * d_out + o + B];
         for k in 0..B {
-            acc[k] += a * wr[k];
+            acc[k] = M::mul_add(a, wr[k], acc[k]);
         }
     }
     yr[o..o + B].copy_from_slice(&acc);
@@ -230,7 +293,7 @@ mod tests {
         let w: Vec<f32> = (0..7 * 13).map(|i| (i as f32 * 0.11).cos()).collect();
         let (mut a, mut b) = (vec![0.5f32; 3 * 13], vec![0.5f32; 3 * 13]);
         matmul_add(&x, 3, 7, &w, 13, &mut a);
-        matmul_body(&x, 3, 7, &w, 13, &mut b);
+        matmul_body::<Separate>(&x, 3, 7, &w, 13, &mut b);
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-5);
         }

@@ -15,7 +15,7 @@ use hatn_core::data::Recording;
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::{MekfConfig, VehicleAdaptation};
 use hatn_core::learned::features::{EDN_IN, SGN_IN, SgnInput};
-use hatn_core::learned::net::{Increments, Scratch, SgnOutput};
+use hatn_core::learned::net::{DecodeRow, Increments, Scratch, SgnOutput};
 use hatn_core::map::Map;
 use hatn_core::scene::{MAX_NODES, SceneConfig};
 use hatn_model::burn::prelude::{Tensor, TensorData};
@@ -32,13 +32,22 @@ pub type PerBatch = std::collections::BTreeMap<String, f64>;
 #[derive(Debug, Clone, Serialize)]
 pub struct SpeedReport {
     pub burn_forward_us: PerBatch,
+    /// The fast path batched over the vehicles: an SGN pass per graph, then one EDN encoding and
+    /// one decoding of all the vehicles' rows ([`Edn::encode_rows`], [`Edn::decode_rows`]).
     pub fast_forward_us: PerBatch,
+    /// The same with online adaptation: every row decoded with its vehicle's adapted layer, then
+    /// each vehicle's correction (the τ steps re-predicted with their Jacobian, the filter update).
     pub fast_adapt_us: PerBatch,
     /// `burn_forward_us / fast_forward_us` at each batch size.
     pub fast_speedup: PerBatch,
-    /// The EDN alone (encoder and decoder toward the true goal), burn and fast path.
+    /// The fast path called one vehicle at a time, with and without adaptation.
+    pub fast_per_vehicle_us: PerBatch,
+    pub fast_adapt_per_vehicle_us: PerBatch,
+    /// The EDN alone (encoder and decoder toward the true goal): burn, the fast path batched,
+    /// and one vehicle at a time.
     pub burn_edn_us: PerBatch,
     pub fast_edn_us: PerBatch,
+    pub fast_edn_per_vehicle_us: PerBatch,
     pub samples: usize,
     pub backend: &'static str,
     pub mekf: MekfConfig,
@@ -99,8 +108,11 @@ pub fn speed(
         fast_forward_us: PerBatch::new(),
         fast_adapt_us: PerBatch::new(),
         fast_speedup: PerBatch::new(),
+        fast_per_vehicle_us: PerBatch::new(),
+        fast_adapt_per_vehicle_us: PerBatch::new(),
         burn_edn_us: PerBatch::new(),
         fast_edn_us: PerBatch::new(),
+        fast_edn_per_vehicle_us: PerBatch::new(),
         samples: d.n,
         backend: backend.name(),
         mekf,
@@ -123,14 +135,75 @@ pub fn speed(
             // Reading the result back is part of serving it.
             let _ = burn.edn.forward(history, goal).into_data();
         });
+        // The batch's EDN inputs one after another, as `encode_rows` takes them.
+        let mut histories = Vec::with_capacity(n * edn_row);
+        for &i in &idx {
+            histories.extend_from_slice(inputs[i % inputs.len()].1);
+        }
+        let history = |v: usize| &histories[v * edn_row..(v + 1) * edn_row];
+        let mut incs: Vec<Increments> = vec![[0.0; 2 * T_F]; n];
+        let mut goal_of = vec![0.0f32; n];
         let fast_edn = median_us(|| {
+            fast.edn.encode_rows(&histories, n, &mut s);
+            let rows: Vec<DecodeRow<'_>> = (0..n)
+                .map(|v| DecodeRow::of(history(v), goals[v], None))
+                .collect();
+            fast.edn.decode_rows(&rows, 0, 0, T_F, &mut s, &mut incs);
+        });
+        let fast_us = median_us(|| {
+            for (v, &i) in idx.iter().enumerate() {
+                fast.sgn
+                    .forward(&inputs[i % inputs.len()].0, &mut s, &mut intention);
+                goal_of[v] = intention.goal_mean_m();
+            }
+            fast.edn.encode_rows(&histories, n, &mut s);
+            let rows: Vec<DecodeRow<'_>> = (0..n)
+                .map(|v| DecodeRow::of(history(v), goal_of[v], None))
+                .collect();
+            fast.edn.decode_rows(&rows, 0, 0, T_F, &mut s, &mut incs);
+        });
+        let mut contexts = vec![0.0f32; n * fast.edn.hidden];
+        let adapt_us = median_us(|| {
+            for (v, &i) in idx.iter().enumerate() {
+                fast.sgn
+                    .forward(&inputs[i % inputs.len()].0, &mut s, &mut intention);
+                goal_of[v] = intention.goal_mean_m();
+            }
+            fast.edn.encode_rows(&histories, n, &mut s);
+            contexts.copy_from_slice(&s.contexts()[..n * fast.edn.hidden]);
+            let horizon = states[0].horizon();
+            let rows: Vec<DecodeRow<'_>> = (0..n)
+                .map(|v| DecodeRow::of(history(v), goal_of[v], Some(states[v].theta())))
+                .collect();
+            fast.edn
+                .decode_rows(&rows, horizon, 0, T_F, &mut s, &mut incs);
+            drop(rows);
+            // Each vehicle's correction: its τ steps re-predicted from the context with the
+            // Jacobian (what `observe` runs once τ frames are in), then the filter update.
+            for (v, state) in states[..n].iter_mut().enumerate() {
+                let h = fast.edn.hidden;
+                s.set_context(&contexts[v * h..(v + 1) * h]);
+                let row = DecodeRow::of(history(v), goal_of[v], None);
+                let tau = state.tau();
+                fast.edn.first_steps_from_context(
+                    row.prev,
+                    row.goal_m,
+                    state.theta(),
+                    tau,
+                    &mut s,
+                    &mut incs[v],
+                );
+                state.filter.update(&s.jacobian, &error);
+            }
+        });
+        let fast_edn_per_vehicle = median_us(|| {
             for (&i, &g) in idx.iter().zip(&goals) {
                 let (_, edn) = &inputs[i % inputs.len()];
                 fast.edn.encode(edn, &mut s);
                 fast.edn.decode(edn, g, &mut s, &mut inc);
             }
         });
-        let fast_us = median_us(|| {
+        let fast_per_vehicle = median_us(|| {
             for &i in &idx {
                 let (sgn, edn) = &inputs[i % inputs.len()];
                 fast.sgn.forward(sgn, &mut s, &mut intention);
@@ -139,7 +212,7 @@ pub fn speed(
                     .decode(edn, intention.goal_mean_m(), &mut s, &mut inc);
             }
         });
-        let adapt_us = median_us(|| {
+        let adapt_per_vehicle = median_us(|| {
             for (v, &i) in idx.iter().enumerate() {
                 let (sgn, edn) = &inputs[i % inputs.len()];
                 let state = &mut states[v];
@@ -176,15 +249,25 @@ pub fn speed(
         report.fast_forward_us.insert(key.clone(), fast_us);
         report.fast_adapt_us.insert(key.clone(), adapt_us);
         report.fast_speedup.insert(key.clone(), burn_us / fast_us);
+        report
+            .fast_per_vehicle_us
+            .insert(key.clone(), fast_per_vehicle);
+        report
+            .fast_adapt_per_vehicle_us
+            .insert(key.clone(), adapt_per_vehicle);
         report.burn_edn_us.insert(key.clone(), burn_edn);
-        report.fast_edn_us.insert(key, fast_edn);
+        report.fast_edn_us.insert(key.clone(), fast_edn);
+        report
+            .fast_edn_per_vehicle_us
+            .insert(key, fast_edn_per_vehicle);
     }
     Ok(report)
 }
 
 pub fn table(r: &SpeedReport) -> String {
     let mut out = format!(
-        "model time per batch (us; {} samples, burn on {}, MEKF tau {})\n  {:>8} {:>14} {:>14} {:>14} {:>9} {:>10} {:>10}\n",
+        "model time per batch (us; {} samples, burn on {}, MEKF tau {}; fast path batched over \
+         the vehicles, and one vehicle at a time)\n  {:>8} {:>13} {:>13} {:>13} {:>9} {:>13} {:>13} {:>9} {:>9} {:>9}\n",
         r.samples,
         r.backend,
         r.mekf.tau,
@@ -193,20 +276,26 @@ pub fn table(r: &SpeedReport) -> String {
         "fast forward",
         "fast + MEKF",
         "speed-up",
+        "per vehicle",
+        "+ MEKF",
         "burn EDN",
-        "fast EDN"
+        "fast EDN",
+        "per veh."
     );
     for n in BATCHES {
         let k = n.to_string();
         out += &format!(
-            "  {:>8} {:>14.0} {:>14.0} {:>14.0} {:>8.1}x {:>10.0} {:>10.0}\n",
+            "  {:>8} {:>13.0} {:>13.0} {:>13.0} {:>8.1}x {:>13.0} {:>13.0} {:>9.0} {:>9.0} {:>9.0}\n",
             n,
             r.burn_forward_us[&k],
             r.fast_forward_us[&k],
             r.fast_adapt_us[&k],
             r.fast_speedup[&k],
+            r.fast_per_vehicle_us[&k],
+            r.fast_adapt_per_vehicle_us[&k],
             r.burn_edn_us[&k],
-            r.fast_edn_us[&k]
+            r.fast_edn_us[&k],
+            r.fast_edn_per_vehicle_us[&k]
         );
     }
     out

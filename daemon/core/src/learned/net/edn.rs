@@ -29,6 +29,28 @@ pub struct Edn {
 /// Future increments of s and d (m), `[T_F, 2]` flattened.
 pub type Increments = [f32; 2 * T_F];
 
+/// Where one row of [`Edn::decode_rows`] starts: the current increment `(ds, dd)` (the
+/// history's last), the 3 s travelled distance it is decoded toward (m), and the output layer
+/// of its first adapted steps (`None`: the trained one; laid out as [`super::OutputLayer`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodeRow<'a> {
+    pub prev: [f32; 2],
+    pub goal_m: f32,
+    pub output: Option<&'a [f32]>,
+}
+
+impl<'a> DecodeRow<'a> {
+    /// The row of a history `[T_H, EDN_IN]` toward `goal_m` with the output layer `output`.
+    pub fn of(history: &[f32], goal_m: f32, output: Option<&'a [f32]>) -> Self {
+        let last = (T_H - 1) * EDN_IN;
+        Self {
+            prev: [history[last], history[last + 1]],
+            goal_m,
+            output,
+        }
+    }
+}
+
 /// How much the first output step moves per unit of an output-layer parameter.
 pub const OUTPUT_SCALE: f32 = RESIDUAL_SCALE;
 
@@ -53,11 +75,24 @@ impl Edn {
 
     /// The context of a history `[T_H, EDN_IN]`, left in `s.context`.
     pub fn encode(&self, history: &[f32], s: &mut Scratch) {
-        s.work.edn_encodes += 1;
+        self.encode_rows(&history[..T_H * EDN_IN], 1, s);
+    }
+
+    /// The contexts of `rows` histories stored one after another (`[rows, T_H, EDN_IN]`), left
+    /// in `s.context` (`[rows, hidden]`): one GRU pass whose products share each weight load
+    /// over the rows.
+    pub fn encode_rows(&self, histories: &[f32], rows: usize, s: &mut Scratch) {
+        s.work.edn_encodes += rows as u64;
         s.context.clear();
-        s.context.resize(self.hidden, 0.0);
-        self.encoder
-            .run(&history[..T_H * EDN_IN], 1, T_H, &mut s.context, &mut s.gru);
+        s.context.resize(rows * self.hidden, 0.0);
+        s.context_rows = rows;
+        self.encoder.run(
+            &histories[..rows * T_H * EDN_IN],
+            rows,
+            T_H,
+            &mut s.context,
+            &mut s.gru,
+        );
     }
 
     /// Decodes from the context in `s.context` toward `goal_m`; the current increment is the
@@ -152,7 +187,7 @@ impl Edn {
     #[allow(clippy::too_many_arguments)]
     fn decode_steps(
         &self,
-        mut prev: [f32; 2],
+        prev: [f32; 2],
         goal_m: f32,
         output: Option<&[f32]>,
         adapted_steps: usize,
@@ -161,60 +196,116 @@ impl Edn {
         s: &mut Scratch,
         out: &mut Increments,
     ) {
+        let rows = [DecodeRow {
+            prev,
+            goal_m,
+            output,
+        }];
+        self.decode_rows(
+            &rows,
+            adapted_steps,
+            tau,
+            steps,
+            s,
+            std::slice::from_mut(out),
+        );
+    }
+
+    /// Decodes `rows.len()` rows at once from the contexts in `s.context` (`[rows, hidden]`, as
+    /// [`Edn::encode_rows`] leaves them), each from its own current increment toward its own
+    /// goal with its own output layer for the first `adapted_steps` steps: every
+    /// product of a step shares its weight loads over the rows (one row's 30 steps stream the
+    /// decoder's weights from L2 30 times). With `tau > 0`, differentiates row 0's first `tau`
+    /// steps (see [`Edn::decode_with_jacobian`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn decode_rows(
+        &self,
+        rows: &[DecodeRow<'_>],
+        adapted_steps: usize,
+        tau: usize,
+        steps: usize,
+        s: &mut Scratch,
+        out: &mut [Increments],
+    ) {
+        let n = rows.len().min(out.len());
+        let hid = self.hidden;
         s.state.clear();
-        s.state.extend_from_slice(&s.context);
-        let goal = if self.goal_input {
-            goal_m / GOAL_SCALE
-        } else {
-            0.0
-        };
+        s.state.extend_from_slice(&s.context[..n * hid]);
         let dense = self.dense2.d_out;
         let n_theta = 2 * dense + 2;
-        s.y1.resize(self.dense1.d_out, 0.0);
-        s.y2.resize(dense, 0.0);
+        let n1 = self.dense1.d_out;
+        s.y1.resize(n * n1, 0.0);
+        s.y2.resize(n * dense, 0.0);
+        s.decoder_in.resize(n * DECODER_IN, 0.0);
+        s.decoder_out.resize(n * 2, 0.0);
+        s.prev.clear();
+        s.prev.extend(rows[..n].iter().map(|r| r.prev));
         if tau > 0 {
-            s.jac.prepare(tau, self.hidden, self.dense1.d_out, dense);
+            s.jac.prepare(tau, hid, n1, dense);
             s.jacobian.clear();
             s.jacobian.resize(2 * tau * n_theta, 0.0);
         }
-        s.work.edn_decode_steps += steps.min(T_F) as u64;
-        for k in 0..steps.min(T_F) {
+        let steps = steps.min(T_F);
+        s.work.edn_decode_steps += (n * steps) as u64;
+        for k in 0..steps {
             let step = if self.time_input {
                 (k + 1) as f32 / T_F as f32
             } else {
                 0.0
             };
-            let input = [prev[0], prev[1], goal, step];
+            for (q, (row, prev)) in rows[..n].iter().zip(&s.prev).enumerate() {
+                let goal = if self.goal_input {
+                    row.goal_m / GOAL_SCALE
+                } else {
+                    0.0
+                };
+                s.decoder_in[q * DECODER_IN..(q + 1) * DECODER_IN]
+                    .copy_from_slice(&[prev[0], prev[1], goal, step]);
+            }
             if k < tau {
                 s.jac.h_prev.clear();
-                s.jac.h_prev.extend_from_slice(&s.state);
+                s.jac.h_prev.extend_from_slice(&s.state[..hid]);
             }
-            self.decoder.run(&input, 1, 1, &mut s.state, &mut s.gru);
-            self.dense1.forward(&s.state, 1, &mut s.y1);
+            self.decoder
+                .run(&s.decoder_in, n, 1, &mut s.state, &mut s.gru);
+            self.dense1.forward(&s.state, n, &mut s.y1);
             tanh_in_place(&mut s.y1);
-            self.dense2.forward(&s.y1, 1, &mut s.y2);
+            self.dense2.forward(&s.y1, n, &mut s.y2);
             tanh_in_place(&mut s.y2);
-            let mut y = [0.0f32; 2];
-            let output = output.filter(|_| k < adapted_steps);
-            match output {
-                Some(theta) => {
-                    y = [theta[2 * dense], theta[2 * dense + 1]];
-                    for (i, &a) in s.y2.iter().enumerate() {
-                        y[0] += a * theta[2 * i];
-                        y[1] += a * theta[2 * i + 1];
+            let adapted = k < adapted_steps;
+            for (q, (row, y)) in rows
+                .iter()
+                .zip(s.decoder_out.chunks_exact_mut(2))
+                .enumerate()
+            {
+                let a = &s.y2[q * dense..(q + 1) * dense];
+                match row.output.filter(|_| adapted) {
+                    Some(theta) => {
+                        y.copy_from_slice(&theta[2 * dense..2 * dense + 2]);
+                        for (i, &a) in a.iter().enumerate() {
+                            y[0] += a * theta[2 * i];
+                            y[1] += a * theta[2 * i + 1];
+                        }
                     }
+                    None => self.output.forward(a, 1, y),
                 }
-                None => self.output.forward(&s.y2, 1, &mut y),
             }
             if k < tau {
-                self.differentiate_step(k, output, s);
+                self.differentiate_step(k, rows[0].output.filter(|_| adapted), s);
             }
-            prev = [
-                prev[0] + y[0] * RESIDUAL_SCALE,
-                prev[1] + y[1] * RESIDUAL_SCALE,
-            ];
-            out[2 * k] = prev[0];
-            out[2 * k + 1] = prev[1];
+            for ((prev, y), inc) in s
+                .prev
+                .iter_mut()
+                .zip(s.decoder_out.chunks_exact(2))
+                .zip(&mut *out)
+            {
+                *prev = [
+                    prev[0] + y[0] * RESIDUAL_SCALE,
+                    prev[1] + y[1] * RESIDUAL_SCALE,
+                ];
+                inc[2 * k] = prev[0];
+                inc[2 * k + 1] = prev[1];
+            }
         }
     }
 
@@ -499,6 +590,64 @@ mod tests {
         let (h, d) = (8u64, 6u64);
         let expected = 2 * 3 * h * (DECODER_IN as u64 + h) + 2 * h * d + 2 * d * d + 2 * d * 2;
         assert_eq!(edn.decode_step_flops(), expected);
+    }
+
+    /// Rows decoded together give, bit for bit, what each gives alone (the products sum in the
+    /// same order), each with its own goal, start and output layer; row 0's Jacobian too.
+    #[test]
+    fn rows_decoded_together_match_rows_decoded_alone() {
+        let (edn, base) = random_edn(8, 6, 5);
+        let rows = 7;
+        let histories: Vec<Vec<f32>> = (0..rows)
+            .map(|r| {
+                base.iter()
+                    .enumerate()
+                    .map(|(i, v)| v + 0.05 * ((r * 31 + i) as f32).sin())
+                    .collect()
+            })
+            .collect();
+        let theta = edn.output_parameters();
+        let adapted: Vec<f32> = theta
+            .iter()
+            .enumerate()
+            .map(|(i, t)| t + 0.2 * (i as f32).cos())
+            .collect();
+        let layer = |r: usize| match r % 3 {
+            0 => Some(&adapted[..]),
+            1 => None,
+            _ => Some(&theta[..]),
+        };
+        let goal = |r: usize| 8.0 + r as f32;
+        let mut s = Scratch::default();
+        let mut alone = vec![[0.0f32; 2 * T_F]; rows];
+        let mut jacobian = Vec::new();
+        for r in 0..rows {
+            edn.encode(&histories[r], &mut s);
+            if r == 0 {
+                edn.decode_with_jacobian(
+                    &histories[r],
+                    goal(r),
+                    layer(r),
+                    4,
+                    3,
+                    &mut s,
+                    &mut alone[r],
+                );
+                jacobian = s.jacobian.clone();
+            } else {
+                edn.decode_adapted(&histories[r], goal(r), layer(r), 4, &mut s, &mut alone[r]);
+            }
+        }
+        let stacked: Vec<f32> = histories.concat();
+        edn.encode_rows(&stacked, rows, &mut s);
+        let specs: Vec<DecodeRow<'_>> = (0..rows)
+            .map(|r| DecodeRow::of(&histories[r], goal(r), layer(r)))
+            .collect();
+        let mut together = vec![[0.0f32; 2 * T_F]; rows];
+        edn.decode_rows(&specs, 4, 3, T_F, &mut s, &mut together);
+        assert_eq!(together, alone);
+        assert_eq!(s.jacobian, jacobian);
+        assert_eq!(s.work.edn_decode_steps, (2 * rows * T_F) as u64);
     }
 
     #[test]

@@ -22,7 +22,7 @@ pub const DECODER_IN: usize = 4;
 /// Most GMM components a served model may have (fixed-size outputs).
 pub const MAX_COMPONENTS: usize = 8;
 
-use super::kernels::{gru_update, matmul_add, tanh_in_place};
+use super::kernels::{exp, gru_update, matmul_add, tanh_in_place};
 
 /// A dense layer, `y = x W + b`.
 #[derive(Debug, Clone)]
@@ -216,7 +216,7 @@ impl Attention {
                 }
                 let mut sum = 0.0;
                 for w in &mut s.w[..n] {
-                    *w = (*w - max).exp();
+                    *w = exp(*w - max);
                     sum += *w;
                 }
                 let ci = &mut s.ctx[i * d + cols.start..i * d + cols.end];
@@ -474,6 +474,12 @@ pub struct Scratch {
     state: Vec<f32>,
     y1: Vec<f32>,
     y2: Vec<f32>,
+    /// Rows of `context` (each `hidden` wide).
+    context_rows: usize,
+    /// The decoder's input and output of each row at one step, and each row's increment.
+    decoder_in: Vec<f32>,
+    decoder_out: Vec<f32>,
+    prev: Vec<[f32; 2]>,
     jac: edn::JacobianScratch,
     /// The Jacobian of [`Edn::decode_with_jacobian`]'s last call.
     pub jacobian: Vec<f32>,
@@ -567,11 +573,17 @@ impl Scratch {
     pub fn set_context(&mut self, context: &[f32]) {
         self.context.clear();
         self.context.extend_from_slice(context);
+        self.context_rows = 1;
     }
 
-    /// The context of the last [`Edn::encode`].
-    pub fn context(&self) -> &[f32] {
+    /// Every row's context of the last [`Edn::encode_rows`] (`[rows, hidden]`).
+    pub fn contexts(&self) -> &[f32] {
         &self.context
+    }
+
+    /// The context of the last [`Edn::encode`] (its first row's, after [`Edn::encode_rows`]).
+    pub fn context(&self) -> &[f32] {
+        &self.context[..self.context.len() / self.context_rows.max(1)]
     }
 }
 
@@ -583,4 +595,4 @@ mod edn;
 
 #[cfg(test)]
 pub(crate) use edn::random_edn;
-pub use edn::{Edn, Increments, OUTPUT_SCALE};
+pub use edn::{DecodeRow, Edn, Increments, OUTPUT_SCALE};
