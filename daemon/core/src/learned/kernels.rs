@@ -97,6 +97,40 @@ fn matmul_wide(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: 
     matmul_body::<Fused>(x, rows, d_in, w, d_out, y)
 }
 
+/// `Σ a_i b_i` with eight partial sums (a single running sum waits on each add and never
+/// vectorises): the Jacobian's and the attention's dot products.
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        return unsafe { dot_wide(a, b) };
+    }
+    dot_body::<Separate>(a, b)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn dot_wide(a: &[f32], b: &[f32]) -> f32 {
+    dot_body::<Fused>(a, b)
+}
+
+#[inline(always)]
+fn dot_body<M: MulAdd>(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; 8];
+    for (x, y) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for k in 0..8 {
+            acc[k] = M::mul_add(x[k], y[k], acc[k]);
+        }
+    }
+    let mut sum = acc.iter().sum::<f32>();
+    for i in n / 8 * 8..n {
+        sum = M::mul_add(a[i], b[i], sum);
+    }
+    sum
+}
+
 /// `a b + c`: fused where the CPU has FMA (one instruction, one rounding), else a multiply
 /// and an add (`f32::mul_add` without the instruction is a slow library call). Rust never
 /// fuses `acc += a * b` on its own.
@@ -319,6 +353,14 @@ mod tests {
                         .sum::<f32>();
                 assert!((y[r * d_out + o] - want).abs() < 1e-4, "row {r} column {o}");
             }
+        }
+        for len in [0, 5, 8, 21, 64] {
+            let want: f32 = x[..len].iter().zip(&w[..len]).map(|(a, b)| a * b).sum();
+            assert!(
+                (dot(&x[..len], &w[..len]) - want).abs() < 1e-4,
+                "length {len}"
+            );
+            assert!((dot_body::<Separate>(&x[..len], &w[..len]) - want).abs() < 1e-4);
         }
         let (mut h1, mut h2) = (vec![0.1f32; 7], vec![0.1f32; 7]);
         gru_update(&x, &x[..21], &mut h1);

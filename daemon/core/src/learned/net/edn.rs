@@ -5,7 +5,7 @@
 use hatn_types::{T_F, T_H};
 
 use super::super::features::{EDN_IN, GOAL_SCALE};
-use super::super::kernels::{matmul_add, tanh_in_place};
+use super::super::kernels::{dot, matmul_add, tanh_in_place};
 use super::super::weights::WeightFile;
 #[cfg(test)]
 use super::GATES;
@@ -352,12 +352,12 @@ impl Edn {
             }
             for p in 0..n1 {
                 let row = &d2[p * dense..(p + 1) * dense];
-                let acc: f32 = row.iter().zip(&j.g2).map(|(w, g)| w * g).sum();
+                let acc = dot(row, &j.g2);
                 j.g1[p] = acc * (1.0 - s.y1[p] * s.y1[p]);
             }
             for q in 0..hid {
                 let row = &d1[q * n1..(q + 1) * n1];
-                j.v[c * hid + q] = row.iter().zip(&j.g1).map(|(w, g)| w * g).sum();
+                j.v[c * hid + q] = dot(row, &j.g1);
             }
         }
         // ∂inc_k/∂θ = ∂inc_{k-1}/∂θ + s (E(a_k) + Σ_j V ∂h_k/∂inc_j ∂inc_j/∂θ).
@@ -381,7 +381,7 @@ impl Edn {
                 let v = &j.v[c * hid..(c + 1) * hid];
                 for c2 in 0..2 {
                     let t = &j.tangents[(step * 2 + c2) * hid..(step * 2 + c2 + 1) * hid];
-                    let coef = scale * v.iter().zip(t).map(|(a, b)| a * b).sum::<f32>();
+                    let coef = scale * dot(v, t);
                     if coef == 0.0 {
                         continue;
                     }

@@ -22,7 +22,7 @@ pub const DECODER_IN: usize = 4;
 /// Most GMM components a served model may have (fixed-size outputs).
 pub const MAX_COMPONENTS: usize = 8;
 
-use super::kernels::{exp, gru_update, matmul_add, tanh_in_place};
+use super::kernels::{dot, exp, gru_update, matmul_add, tanh_in_place};
 
 /// A dense layer, `y = x W + b`.
 #[derive(Debug, Clone)]
@@ -207,11 +207,7 @@ impl Attention {
                 let mut max = f32::NEG_INFINITY;
                 for (j, (w, &is_real)) in s.w[..n].iter_mut().zip(&real[..n]).enumerate() {
                     let kj = &s.k[j * d + cols.start..j * d + cols.end];
-                    *w = if is_real {
-                        qi.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() / scale
-                    } else {
-                        MASKED
-                    };
+                    *w = if is_real { dot(qi, kj) / scale } else { MASKED };
                     max = max.max(*w);
                 }
                 let mut sum = 0.0;
