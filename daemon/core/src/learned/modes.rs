@@ -20,7 +20,7 @@ use hatn_types::{MAX_MODES, T_F, T_H};
 use super::adapt::VehicleAdaptation;
 use super::features::{EDN_IN, decode, edn_input};
 use super::model::LearnedModel;
-use super::net::{Increments, Scratch, SgnOutput, ns_since};
+use super::net::{DecodeRow, Increments, Scratch, SgnOutput, ns_since};
 use crate::Trajectory;
 use crate::data::TrackPoint;
 use crate::engine::path_follow::plan;
@@ -79,15 +79,6 @@ pub struct ModeInputs<'a> {
     pub routes: &'a [RouteCandidate],
 }
 
-/// Where a mode starts: its path, the current position on it, and the EDN input along it
-/// (whose context is in the scratch).
-#[derive(Clone, Copy)]
-struct Along<'a> {
-    path: PathId,
-    now: Frenet,
-    edn: &'a [f32],
-}
-
 /// One vehicle's online adaptation while its modes are built: every mode is decoded with its
 /// adapted output layer, and mode 0 is remembered (with the Jacobian of its first τ steps) for
 /// the correction τ frames later.
@@ -97,30 +88,9 @@ pub struct Adapting<'a> {
     pub frame: i64,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn decode_mode(
-    model: &LearnedModel,
-    map: &Map,
-    along: Along<'_>,
-    goal_m: f32,
-    probability: f32,
-    theta: Option<(&[f32], usize)>,
-    s: &mut Scratch,
-) -> LearnedMode {
-    let mut inc: Increments = [0.0; 2 * T_F];
-    let (theta, steps) = theta.map_or((None, 0), |(t, n)| (Some(t), n));
-    model
-        .edn
-        .decode_adapted(along.edn, goal_m, theta, steps, s, &mut inc);
-    LearnedMode {
-        path: along.path,
-        probability,
-        goal_m,
-        trajectory: decode(&map.path(along.path).line, along.now, &inc),
-    }
-}
-
 /// Writes the modes of one vehicle (see the module docs) after running the SGN on `sgn_in`.
+/// Every mode's EDN input is encoded in one pass and every mode decoded in one pass (rows
+/// share each weight load), which gives, bit for bit, what decoding them one by one gives.
 pub fn learned_modes(
     model: &LearnedModel,
     sgn_in: &super::features::SgnInput,
@@ -140,47 +110,20 @@ pub fn learned_modes(
         .iter()
         .find(|r| r.path == x.path)
         .map_or(1.0, |r| r.probability as f32);
-    let primary = Along {
-        path: x.path,
-        now: x.now,
-        edn: x.edn,
-    };
-    model.edn.encode(x.edn, s);
-    out.modes[0] = match adapt.as_mut() {
-        Some(a) => {
-            let mut inc: Increments = [0.0; 2 * T_F];
-            let (tau, steps) = (a.state.tau(), a.state.horizon());
-            let theta = Some(a.state.theta());
-            let relinearize = a.state.relinearizes();
-            if relinearize {
-                model
-                    .edn
-                    .decode_adapted(x.edn, mean, theta, steps, s, &mut inc);
-            } else {
-                model
-                    .edn
-                    .decode_with_jacobian(x.edn, mean, theta, steps, tau, s, &mut inc);
-            }
-            let last = (T_H - 1) * EDN_IN;
-            let prev = [x.edn[last], x.edn[last + 1]];
-            let jac = (!relinearize).then_some(&s.jacobian[..]);
-            let ctx = s.context();
-            a.state
-                .record(a.frame, x.path, x.now, &inc, jac, ctx, prev, mean);
-            LearnedMode {
-                path: x.path,
-                probability: p_primary,
-                goal_m: mean,
-                trajectory: decode(&x.map.path(x.path).line, x.now, &inc),
-            }
-        }
-        None => decode_mode(model, x.map, primary, mean, p_primary, None, s),
-    };
-    let theta = adapt.as_ref().map(|a| (a.state.theta(), a.state.horizon()));
+
+    // The modes' starts: where each begins (path, position) and which EDN input it decodes
+    // from (0: the scene's path; then one per other route candidate).
+    const ROW: usize = T_H * EDN_IN;
+    let mut histories = [0.0f32; MAX_MODES * ROW];
+    histories[..ROW].copy_from_slice(&x.edn[..ROW]);
+    let mut encoded = 1;
+    let mut starts = [(x.path, x.now, 0usize); MAX_MODES];
+    let mut goals = [mean; MAX_MODES];
+    out.modes[0].probability = p_primary;
     out.n = 1;
-    if p_primary < 1.0 {
+    if p_primary < 1.0 && x.past.len() == T_H {
         for r in x.routes.iter().filter(|r| r.path != x.path) {
-            if out.n == MAX_MODES || x.past.len() != T_H {
+            if out.n == MAX_MODES {
                 break;
             }
             let line = &x.map.path(r.path).line;
@@ -188,14 +131,10 @@ pub fn learned_modes(
             let Some(edn) = edn_input(line, x.past, &frenet) else {
                 continue;
             };
-            model.edn.encode(&edn, s);
-            let along = Along {
-                path: r.path,
-                now: frenet[T_H - 1],
-                edn: &edn,
-            };
-            out.modes[out.n] =
-                decode_mode(model, x.map, along, mean, r.probability as f32, theta, s);
+            histories[encoded * ROW..(encoded + 1) * ROW].copy_from_slice(&edn[..ROW]);
+            starts[out.n] = (r.path, frenet[T_H - 1], encoded);
+            out.modes[out.n].probability = r.probability as f32;
+            encoded += 1;
             out.n += 1;
         }
     }
@@ -206,7 +145,6 @@ pub fn learned_modes(
             *o = i;
         }
         order[..k].sort_by(|&a, &b| intention.pi[b].total_cmp(&intention.pi[a]));
-        let mut encoded_primary = out.n == 1;
         for &c in &order[..k] {
             if out.n == MAX_MODES {
                 break;
@@ -215,15 +153,71 @@ pub fn learned_modes(
             if pi < MIN_COMPONENT_WEIGHT || (mu - mean).abs() < MIN_COMPONENT_SPREAD_M {
                 continue;
             }
-            if !encoded_primary {
-                model.edn.encode(x.edn, s);
-                encoded_primary = true;
-            }
             let p = p_primary * pi;
             out.modes[0].probability -= p;
-            out.modes[out.n] = decode_mode(model, x.map, primary, mu, p, theta, s);
+            starts[out.n] = (x.path, x.now, 0);
+            goals[out.n] = mu;
+            out.modes[out.n].probability = p;
             out.n += 1;
         }
+    }
+    let n = out.n;
+
+    model
+        .edn
+        .encode_rows(&histories[..encoded * ROW], encoded, s);
+    let mut from = [0usize; MAX_MODES];
+    for (f, start) in from.iter_mut().zip(&starts[..n]) {
+        *f = start.2;
+    }
+    s.select_contexts(&from[..n]);
+    // Online adaptation: every mode with the vehicle's adapted layer; mode 0's first τ steps
+    // differentiated when the corrections do not re-predict them.
+    let (theta, adapted_steps, tau) = match adapt.as_ref() {
+        Some(a) => (
+            Some(a.state.theta()),
+            a.state.horizon(),
+            if a.state.relinearizes() {
+                0
+            } else {
+                a.state.tau()
+            },
+        ),
+        None => (None, 0, 0),
+    };
+    let mut rows = [DecodeRow {
+        prev: [0.0; 2],
+        goal_m: 0.0,
+        output: theta,
+    }; MAX_MODES];
+    for (m, row) in rows[..n].iter_mut().enumerate() {
+        let h = starts[m].2 * ROW;
+        *row = DecodeRow::of(&histories[h..h + ROW], goals[m], theta);
+    }
+    let mut inc: [Increments; MAX_MODES] = [[0.0; 2 * T_F]; MAX_MODES];
+    model
+        .edn
+        .decode_rows(&rows[..n], adapted_steps, tau, T_F, s, &mut inc[..n]);
+    let prev = rows[0].prev;
+    if let Some(a) = adapt.as_mut() {
+        let jac = (tau > 0).then_some(&s.jacobian[..]);
+        a.state.record(
+            a.frame,
+            x.path,
+            x.now,
+            &inc[0],
+            jac,
+            s.context(),
+            prev,
+            mean,
+        );
+    }
+    for m in 0..n {
+        let (path, now, _) = starts[m];
+        let mode = &mut out.modes[m];
+        mode.path = path;
+        mode.goal_m = goals[m];
+        mode.trajectory = decode(&x.map.path(path).line, now, &inc[m]);
     }
     let sum: f32 = out.modes().iter().map(|m| m.probability).sum();
     if sum > 0.0 {

@@ -470,8 +470,10 @@ pub struct Scratch {
     state: Vec<f32>,
     y1: Vec<f32>,
     y2: Vec<f32>,
-    /// Rows of `context` (each `hidden` wide).
+    /// Rows of `context` (each `hidden` wide), and the buffer [`Scratch::select_contexts`]
+    /// builds them in.
     context_rows: usize,
+    selected: Vec<f32>,
     /// The decoder's input and output of each row at one step, and each row's increment.
     decoder_in: Vec<f32>,
     decoder_out: Vec<f32>,
@@ -570,6 +572,19 @@ impl Scratch {
         self.context.clear();
         self.context.extend_from_slice(context);
         self.context_rows = 1;
+    }
+
+    /// Replaces the contexts by `rows` of them (each an index into the current ones, which may
+    /// repeat), so decoding rows can share an encoding.
+    pub fn select_contexts(&mut self, rows: &[usize]) {
+        let hidden = self.context.len() / self.context_rows.max(1);
+        self.selected.clear();
+        for &r in rows {
+            self.selected
+                .extend_from_slice(&self.context[r * hidden..(r + 1) * hidden]);
+        }
+        std::mem::swap(&mut self.context, &mut self.selected);
+        self.context_rows = rows.len();
     }
 
     /// Every row's context of the last [`Edn::encode_rows`] (`[rows, hidden]`).
