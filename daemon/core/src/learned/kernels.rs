@@ -164,28 +164,64 @@ fn matmul_body<M: MulAdd>(
     d_out: usize,
     y: &mut [f32],
 ) {
-    // Four rows at a time share each load of W (the SGN runs a row per node and step).
+    // Rows in groups that share each load of W (the SGN runs a row per node and step, the EDN
+    // a row per mode or vehicle): four, then a last group of three or two; eight to nine
+    // accumulators per block, enough independent sums to hide the FMA latency.
     let mut r = 0;
     while r + 4 <= rows {
-        let xs = &x[r * d_in..(r + 4) * d_in];
-        let ys = &mut y[r * d_out..(r + 4) * d_out];
-        let mut o = 0;
-        while o + 16 <= d_out {
-            block4::<M, 16>(xs, d_in, w, d_out, o, ys);
-            o += 16;
-        }
-        while o + 8 <= d_out {
-            block4::<M, 8>(xs, d_in, w, d_out, o, ys);
-            o += 8;
-        }
-        for o in o..d_out {
-            for q in 0..4 {
-                ys[q * d_out + o] += column_dot::<M>(&xs[q * d_in..(q + 1) * d_in], w, d_out, o);
-            }
-        }
+        row_group::<M, 4, 16>(x, r, d_in, w, d_out, y);
         r += 4;
     }
-    for r in r..rows {
+    match rows - r {
+        3 => row_group::<M, 3, 24>(x, r, d_in, w, d_out, y),
+        2 => row_group::<M, 2, 32>(x, r, d_in, w, d_out, y),
+        _ => {}
+    }
+    if rows - r < 2 {
+        single_rows::<M>(x, r, rows, d_in, w, d_out, y);
+    }
+}
+
+/// Rows `r .. r + R` of the product, `B` columns at a time.
+#[inline(always)]
+fn row_group<M: MulAdd, const R: usize, const B: usize>(
+    x: &[f32],
+    r: usize,
+    d_in: usize,
+    w: &[f32],
+    d_out: usize,
+    y: &mut [f32],
+) {
+    let xs = &x[r * d_in..(r + R) * d_in];
+    let ys = &mut y[r * d_out..(r + R) * d_out];
+    let mut o = 0;
+    while o + B <= d_out {
+        block_rows::<M, R, B>(xs, d_in, w, d_out, o, ys);
+        o += B;
+    }
+    while o + 8 <= d_out {
+        block_rows::<M, R, 8>(xs, d_in, w, d_out, o, ys);
+        o += 8;
+    }
+    for o in o..d_out {
+        for q in 0..R {
+            ys[q * d_out + o] += column_dot::<M>(&xs[q * d_in..(q + 1) * d_in], w, d_out, o);
+        }
+    }
+}
+
+/// Rows `from .. rows`, one at a time.
+#[inline(always)]
+fn single_rows<M: MulAdd>(
+    x: &[f32],
+    from: usize,
+    rows: usize,
+    d_in: usize,
+    w: &[f32],
+    d_out: usize,
+    y: &mut [f32],
+) {
+    for r in from..rows {
         let xr = &x[r * d_in..(r + 1) * d_in];
         let yr = &mut y[r * d_out..(r + 1) * d_out];
         // Output columns in register-sized blocks accumulated over the whole input, so each
@@ -229,9 +265,9 @@ fn column_dot<M: MulAdd>(xr: &[f32], w: &[f32], d_out: usize, o: usize) -> f32 {
     sum
 }
 
-/// Columns `o .. o + B` of four consecutive rows' products.
+/// Columns `o .. o + B` of `R` consecutive rows' products.
 #[inline(always)]
-fn block4<M: MulAdd, const B: usize>(
+fn block_rows<M: MulAdd, const R: usize, const B: usize>(
     xs: &[f32],
     d_in: usize,
     w: &[f32],
@@ -239,16 +275,16 @@ fn block4<M: MulAdd, const B: usize>(
     o: usize,
     ys: &mut [f32],
 ) {
-    let mut acc = [[0.0f32; B]; 4];
+    let mut acc = [[0.0f32; B]; R];
     for (q, a) in acc.iter_mut().enumerate() {
         a.copy_from_slice(&ys[q * d_out + o..q * d_out + o + B]);
     }
     // No test for zero inputs here (as the one-row block has): building and testing the
-    // four-lane vector cost more than the eight multiply-adds it could skip.
+    // vector of the rows' inputs cost more than the multiply-adds it could skip.
     for i in 0..d_in {
-        let a = [xs[i], xs[d_in + i], xs[2 * d_in + i], xs[3 * d_in + i]];
         let wr = &w[i * d_out + o..i * d_out + o + B];
-        for (acc, a) in acc.iter_mut().zip(a) {
+        for (q, acc) in acc.iter_mut().enumerate() {
+            let a = xs[q * d_in + i];
             for k in 0..B {
                 acc[k] = M::mul_add(a, wr[k], acc[k]);
             }
@@ -331,29 +367,33 @@ mod tests {
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-5);
         }
-        // Row blocks of four, column blocks of 16 and 8 and the tails, against the definition.
-        let (rows, d_in, d_out) = (9, 11, 41);
-        let x: Vec<f32> = (0..rows * d_in)
-            .map(|i| {
-                if i % 5 == 0 {
-                    0.0
-                } else {
-                    (i as f32 * 0.37).sin()
+        // Row groups of four, three and two, their column blocks and the tails, and single
+        // rows, against the definition.
+        let (d_in, d_out) = (11, 41);
+        for rows in [1, 2, 3, 4, 5, 6, 7, 9] {
+            let x: Vec<f32> = (0..rows * d_in)
+                .map(|i| {
+                    if i % 5 == 0 {
+                        0.0
+                    } else {
+                        (i as f32 * 0.37).sin()
+                    }
+                })
+                .collect();
+            let w: Vec<f32> = (0..d_in * d_out).map(|i| (i as f32 * 0.11).cos()).collect();
+            let mut y = vec![0.25f32; rows * d_out];
+            matmul_add(&x, rows, d_in, &w, d_out, &mut y);
+            for r in 0..rows {
+                for o in 0..d_out {
+                    let want: f32 = 0.25
+                        + (0..d_in)
+                            .map(|i| x[r * d_in + i] * w[i * d_out + o])
+                            .sum::<f32>();
+                    assert!((y[r * d_out + o] - want).abs() < 1e-4, "row {r} column {o}");
                 }
-            })
-            .collect();
-        let w: Vec<f32> = (0..d_in * d_out).map(|i| (i as f32 * 0.11).cos()).collect();
-        let mut y = vec![0.25f32; rows * d_out];
-        matmul_add(&x, rows, d_in, &w, d_out, &mut y);
-        for r in 0..rows {
-            for o in 0..d_out {
-                let want: f32 = 0.25
-                    + (0..d_in)
-                        .map(|i| x[r * d_in + i] * w[i * d_out + o])
-                        .sum::<f32>();
-                assert!((y[r * d_out + o] - want).abs() < 1e-4, "row {r} column {o}");
             }
         }
+        let x: Vec<f32> = (0..64).map(|i| (i as f32 * 0.37).sin()).collect();
         for len in [0, 5, 8, 21, 64] {
             let want: f32 = x[..len].iter().zip(&w[..len]).map(|(a, b)| a * b).sum();
             assert!(
