@@ -1,8 +1,9 @@
-//! The few numeric kernels the served networks spend their time in: a dense product and the
-//! gate activations. Activations use a branch-free exponential (Cephes' `expf` polynomial,
-//! about 1e-7 relative error), so loops over them vectorise; libm's `tanhf` and `expf` took 40 %
-//! of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same loops are compiled
-//! for those instructions.
+//! The few numeric kernels the served networks spend their time in: a dense product, a dot
+//! product and the gate activations. Activations use a branch-free exponential (Cephes' `expf`
+//! polynomial, about 1e-7 relative error), so loops over them vectorise; libm's `tanhf` and
+//! `expf` took 40 % of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same loops are compiled
+//! for those instructions, with the products' and dot products' multiply-adds fused (so their
+//! last bits differ from the portable build's; both are within 1e-5 of the definition).
 
 /// `e^x`, branch-free; inputs are clamped to the range where `f32` neither overflows nor goes
 /// subnormal.
@@ -240,8 +241,8 @@ fn single_rows<M: MulAdd>(
             block::<M, 8>(xr, w, d_out, o, yr);
             o += 8;
         }
-        for o in o..d_out {
-            yr[o] += column_dot::<M>(xr, w, d_out, o);
+        for (c, y) in yr.iter_mut().enumerate().take(d_out).skip(o) {
+            *y += column_dot::<M>(xr, w, d_out, c);
         }
     }
 }
