@@ -69,6 +69,34 @@ impl Drop for ChildDaemon {
     }
 }
 
+/// Makes the child started by `cmd` receive SIGTERM when this process dies (Linux), so a
+/// `hatn demo` or `hatn bench` killed with SIGKILL, which runs no destructor, leaves no hatnd
+/// serving its prefix. The signal follows the thread that spawns the child: spawn from a
+/// thread that lives as long as the child should (the main thread here).
+pub fn exit_with_parent(cmd: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: `prctl`, `getppid` and `_exit` are async-signal-safe; the closure allocates
+        // nothing and touches no lock.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent may have died before the request took hold.
+                if libc::getppid() != parent {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cmd;
+}
+
 /// Whether `hatnd` was linked from the same service and engine code as this executable:
 /// `cargo run -p hatn` rebuilds only hatn (and the hatnd *library* it links), so a hatnd
 /// binary beside it may be older than those sources (even of another wire layout). In a cargo
@@ -145,6 +173,7 @@ pub fn start_daemon(
             format!("{} (daemon mode; no hatnd beside it)", exe.display())
         };
     }
+    exit_with_parent(&mut cmd);
     let child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::null())

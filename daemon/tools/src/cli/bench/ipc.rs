@@ -410,9 +410,11 @@ impl RawPing {
             .map_err(|e| anyhow!("creating an iceoryx2 node: {e:?}"))?;
         // Created before the echo starts, so the two never race to create them.
         let ports = RawPorts::open(&node, prefix, PONG_SIZE, PING_SIZE)?;
-        let child = Command::new(exe)
-            .args(["bench", "--serve-pong", prefix])
-            .arg(format!("--serve-pong-hold-ns={}", hold.as_nanos()))
+        let mut cmd = Command::new(exe);
+        cmd.args(["bench", "--serve-pong", prefix])
+            .arg(format!("--serve-pong-hold-ns={}", hold.as_nanos()));
+        crate::cli::daemon::exit_with_parent(&mut cmd);
+        let child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
