@@ -151,11 +151,7 @@ pub fn speed(
             fast.edn.decode_rows(&rows, 0, 0, T_F, &mut s, &mut incs);
         });
         let fast_us = median_us(|| {
-            for (v, &i) in idx.iter().enumerate() {
-                fast.sgn
-                    .forward(&inputs[i % inputs.len()].0, &mut s, &mut intention);
-                goal_of[v] = intention.goal_mean_m();
-            }
+            sgn_goals(&fast, &inputs, &idx, &mut s, &mut goal_of);
             fast.edn.encode_rows(&histories, n, &mut s);
             let rows: Vec<DecodeRow<'_>> = (0..n)
                 .map(|v| DecodeRow::of(history(v), goal_of[v], None))
@@ -164,11 +160,7 @@ pub fn speed(
         });
         let mut contexts = vec![0.0f32; n * fast.edn.hidden];
         let adapt_us = median_us(|| {
-            for (v, &i) in idx.iter().enumerate() {
-                fast.sgn
-                    .forward(&inputs[i % inputs.len()].0, &mut s, &mut intention);
-                goal_of[v] = intention.goal_mean_m();
-            }
+            sgn_goals(&fast, &inputs, &idx, &mut s, &mut goal_of);
             fast.edn.encode_rows(&histories, n, &mut s);
             contexts.copy_from_slice(&s.contexts()[..n * fast.edn.hidden]);
             let horizon = states[0].horizon();
@@ -262,6 +254,22 @@ pub fn speed(
             .insert(key, fast_edn_per_vehicle);
     }
     Ok(report)
+}
+
+/// The SGN of each vehicle of the batch, one graph at a time, and its expected goal.
+fn sgn_goals(
+    fast: &LearnedModel,
+    inputs: &[(SgnInput, &[f32])],
+    idx: &[usize],
+    s: &mut Scratch,
+    goal_of: &mut [f32],
+) {
+    let mut intention = SgnOutput::default();
+    for (goal, &i) in goal_of.iter_mut().zip(idx) {
+        fast.sgn
+            .forward(&inputs[i % inputs.len()].0, s, &mut intention);
+        *goal = intention.goal_mean_m();
+    }
 }
 
 pub fn table(r: &SpeedReport) -> String {
