@@ -181,7 +181,8 @@ fn the_adapted_model_loop_allocates_nothing_after_warm_up() {
         .max_by_key(|(_, t)| t.points.len())
         .unwrap();
     assert!(track.points.len() > 60, "a long track");
-    // Scenes and model inputs are built outside the counted loop (they allocate today).
+    // Scenes and model inputs are built outside the counted loop: this test counts the model's
+    // own loop (the learned engine test counts whole ticks, scenes and inputs included).
     let mut routing = Routing::inferred(&map, rec);
     let mut inputs = Vec::new();
     for current in T_H - 1..track.points.len() {
@@ -259,6 +260,78 @@ fn the_adapted_model_loop_allocates_nothing_after_warm_up() {
             0,
             "{n} allocations in {} steady-state steps",
             inputs.len()
+        );
+    }
+}
+
+/// The learned predictor with online adaptation (`hatnd --model` with the built-in model) on
+/// the simulated intersection: the online recording, route inference, every vehicle's scene,
+/// graph, model inputs, SGN, EDN and MEKF correction. Tracks come and go (a quarter of the ids
+/// change every 40 steps, and the replayed tracks wrap round, restarting their vehicles), so
+/// slots are reused by new vehicles.
+#[test]
+fn learned_ticks_allocate_nothing_after_warm_up() {
+    use hatn_core::engine::HatnPredictor;
+    use hatn_core::learned::LearnedModel;
+    use hatn_core::learned::adapt::MekfConfig;
+    use std::sync::Arc;
+
+    /// Few enough for a debug build (a vehicle costs milliseconds there); still a few at
+    /// each conflict.
+    const VEHICLES: usize = 24;
+    /// Long enough for the slots in use to have served scenes as large as later ones.
+    const WARM_UP: u64 = 120;
+    const COUNTED: u64 = 40;
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, tracks) = simulated_vehicles();
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tools/models/sim-intersection");
+    let model = Arc::new(LearnedModel::load(&dir).unwrap());
+    for threads in [1, 2] {
+        let cfg = EngineConfig {
+            threads,
+            parallel_min_agents: 2,
+            ..EngineConfig::default()
+        };
+        let predictor = HatnPredictor::new(model.clone(), PathCv::default())
+            .with_adaptation(MekfConfig::default());
+        let mut e = Engine::new(cfg, predictor, Some(map.clone())).unwrap();
+        let mut out = frame();
+        let mut s = parallel_lanes(1, 0);
+        // Returns how many agents the model served and how many of them adapted.
+        let mut step = |k: u64, e: &mut Engine<HatnPredictor>, s: &mut PerceptionSnapshot| {
+            assert_eq!(fill_from_tracks(s, k, VEHICLES, &tracks), VEHICLES);
+            let epoch = (k / 40) as u32;
+            for a in s.agents.iter_mut().take(VEHICLES / 4) {
+                a.track_id += 100_000 * (epoch + 1);
+            }
+            assert!(e.tick(s, &mut out).is_ok());
+            let flagged = |bit| out.agents().iter().filter(|a| a.status & bit != 0).count();
+            (flagged(status::MODEL), flagged(status::ADAPTED))
+        };
+        for k in 1..=WARM_UP {
+            step(k, &mut e, &mut s);
+        }
+        let (mut modelled, mut adapted) = (0usize, 0usize);
+        let n = allocations_during(|| {
+            for k in WARM_UP + 1..=WARM_UP + COUNTED {
+                let (m, a) = step(k, &mut e, &mut s);
+                modelled += m;
+                adapted += a;
+            }
+        });
+        assert_eq!(
+            n, 0,
+            "{threads} thread(s): {n} allocations in {COUNTED} ticks"
+        );
+        let all = VEHICLES * COUNTED as usize;
+        assert!(
+            modelled * 2 > all,
+            "only {modelled} of {all} served by the model"
+        );
+        assert!(
+            adapted * 4 > modelled,
+            "only {adapted} of {modelled} adapted"
         );
     }
 }

@@ -25,26 +25,31 @@
 //! rather than mixing steps), then every mode is decoded with the adapted layer, and the
 //! status gains `ADAPTED` once a correction has been applied.
 //!
-//! The per-tick recording and scenes allocate; the forward passes and the filters reuse their
-//! buffers.
+//! After warm-up a tick allocates nothing: the recording's tracks, the route projections (each
+//! part of route inference takes back its own the next tick), and each slot's scene, graph,
+//! model inputs, forward passes and filter all reuse their buffers, through the same functions
+//! offline evaluation calls (`build_scene_with`, `SemanticGraph::fill_from_scene`,
+//! `model_inputs_into`, whose allocating forms wrap them).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
-use hatn_types::{AgentPrediction, DT_S, MAX_AGENTS, MAX_DIA, T_H, status};
+use hatn_types::{AgentKind, AgentPrediction, DT_S, MAX_AGENTS, MAX_DIA, T_H, status};
 
 use super::path_cv::PathCv;
 use super::predictor::{Predictor, TickView};
-use super::tracks::TrackedAgent;
+use super::tracks::{HISTORY_CAP, TrackedAgent};
 use crate::data::{Recording, Track, TrackPoint, Window};
+use crate::frenet::Frenet;
 use crate::learned::LearnedModel;
 use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
-use crate::learned::modes::{Adapting, ModeSet, scene_modes};
-use crate::learned::net::{Scratch, Work, ns_since};
+use crate::learned::features::sgn_input_into;
+use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
+use crate::learned::net::{Scratch, SgnOutput, Work, ns_since};
 use crate::map::Map;
-use crate::scene::routes::{RouteInference, TrackPath};
-use crate::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
+use crate::scene::routes::{TrackPath, infer_path_at, project_onto};
+use crate::scene::{Routing, SceneBuffers, SceneConfig, SemanticGraph, build_scene_with};
 
 /// Nanoseconds per frame of the online recording (the 10 Hz perception cycle).
 const FRAME_NS: f64 = 1e8;
@@ -61,12 +66,16 @@ pub struct HatnPredictor {
     track_of: Vec<usize>,
     /// ...and every track's inferred route now, which each vehicle's scene starts from.
     routes: Vec<Option<TrackPath>>,
+    /// Tracks of agents gone since, kept for their points' buffers.
+    spare_tracks: Vec<Track>,
+    /// This tick's agents in track id order.
+    order: Vec<usize>,
     /// Online adaptation of each vehicle's output layer, when on.
     adapt: Option<MekfConfig>,
     /// The trained output layer (each filter's start).
     base_layer: Vec<f32>,
-    /// The routes each part of the tick inferred (track, route), gathered into `routes`.
-    route_parts: [Mutex<Vec<InferredRoute>>; 2],
+    /// The routes each part of the tick inferred, shared with `routes`.
+    route_parts: [Mutex<RoutePart>; 2],
     /// Ticks prepared and the time spent building their online recordings, summed...
     prepare_work: PrepareWork,
     /// ...and inferring routes (on both threads), ns.
@@ -75,6 +84,18 @@ pub struct HatnPredictor {
 
 /// One track's route as one part of the tick inferred it: (track index, route).
 type InferredRoute = (usize, Option<TrackPath>);
+
+/// One part of the tick's route inference.
+#[derive(Default)]
+struct RoutePart {
+    /// The routes it inferred, kept after `finish_prepare` shares them into `routes`, so the
+    /// part's next run takes back their projections...
+    routes: Vec<InferredRoute>,
+    /// ...into these (each held only here), which it refills rather than allocating.
+    spare: Vec<Arc<Vec<Frenet>>>,
+    /// Whether `routes` are this tick's (a tick run on one thread runs part 0 only).
+    fresh: bool,
+}
 
 /// What [`Predictor::prepare`] of [`HatnPredictor`] did, summed over ticks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -86,13 +107,38 @@ pub struct PrepareWork {
     pub routes_ns: u64,
 }
 
-/// Per track slot: the buffers of its forward passes and route inference, and its vehicle's
-/// adaptation state.
+/// Per track slot: the buffers of its scene, graph, model inputs, forward passes and route
+/// inference, and its vehicle's adaptation state.
 #[derive(Default)]
 pub struct SlotScratch {
     net: Scratch,
-    routes: RouteInference,
+    modes: ModeBuffers,
+    scene: SceneBuffers,
+    graph: SemanticGraph,
     adaptation: Option<VehicleAdaptation>,
+    /// Whether the buffers were sized for a large scene (the first time the model served the
+    /// slot; slots the model never serves stay small).
+    sized: bool,
+}
+
+impl SlotScratch {
+    /// Sizes the buffers for a large scene, so a vehicle taking the slot later with a larger
+    /// scene than any before it does not grow them while serving.
+    fn size_for(&mut self, model: &LearnedModel, map: &Map) {
+        self.sized = true;
+        self.scene = SceneBuffers::for_map(map, MAX_AGENTS);
+        self.graph = SemanticGraph::with_capacity();
+        // The SGN's buffers follow the graph's node count: one pass over a full graph (zeros)
+        // sizes them for any. Not counted as work.
+        let sgn = &mut self.modes.sgn;
+        sgn_input_into(&self.graph, sgn);
+        sgn.node.fill(1.0);
+        let work = self.net.work;
+        model
+            .sgn
+            .forward(sgn, &mut self.net, &mut SgnOutput::default());
+        self.net.work = work;
+    }
 }
 
 impl HatnPredictor {
@@ -105,11 +151,19 @@ impl HatnPredictor {
                 path: std::path::PathBuf::new(),
                 tracks: Vec::with_capacity(MAX_AGENTS),
             },
+            spare_tracks: Vec::with_capacity(MAX_AGENTS),
+            order: Vec::with_capacity(MAX_AGENTS),
             track_of: vec![0; MAX_AGENTS],
             routes: Vec::with_capacity(MAX_AGENTS),
             base_layer: model.edn.output_parameters(),
             adapt: None,
-            route_parts: Default::default(),
+            route_parts: std::array::from_fn(|_| {
+                Mutex::new(RoutePart {
+                    routes: Vec::with_capacity(MAX_AGENTS),
+                    spare: Vec::with_capacity(MAX_AGENTS),
+                    fresh: false,
+                })
+            }),
             prepare_work: PrepareWork::default(),
             routes_ns: AtomicU64::new(0),
             model,
@@ -155,8 +209,10 @@ fn frame_of(stamp_ns: u64) -> i64 {
 
 /// The contiguous 10 Hz tail of `agent`'s history as a track whose last point is at
 /// [`NOW_FRAME`]: points are kept while each is one frame (±half a frame) before the next.
-fn online_track(agent: &TrackedAgent, now_ns: u64) -> Track {
-    let mut points: Vec<TrackPoint> = Vec::with_capacity(agent.history.len());
+/// Written into `out`, whose points' buffer (room for the whole ring) is reused.
+fn fill_online_track(agent: &TrackedAgent, now_ns: u64, out: &mut Track) {
+    let points = &mut out.points;
+    points.clear();
     let mut expected = NOW_FRAME;
     for h in agent.history.iter_back() {
         let back = (now_ns.saturating_sub(h.stamp_ns) as f64 / FRAME_NS).round() as i64;
@@ -174,12 +230,20 @@ fn online_track(agent: &TrackedAgent, now_ns: u64) -> Track {
         expected -= 1;
     }
     points.reverse();
+    out.id = agent.id;
+    out.kind = agent.agent_kind();
+    out.length = agent.length;
+    out.width = agent.width;
+}
+
+/// A track with room for a whole history ring.
+fn empty_track() -> Track {
     Track {
-        id: agent.id,
-        kind: agent.agent_kind(),
-        length: agent.length,
-        width: agent.width,
-        points,
+        id: 0,
+        kind: AgentKind::Unknown,
+        length: 0.0,
+        width: 0.0,
+        points: Vec::with_capacity(HISTORY_CAP),
     }
 }
 
@@ -209,33 +273,38 @@ impl HatnPredictor {
             state.observe(map, edn, net, frame, track.points[n - 1].pos);
             net.work.mekf_ns += ns_since(t_mekf);
         }
+        if !scratch.sized {
+            scratch.size_for(&self.model, map);
+        }
         let t_scene = Instant::now();
         let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
         let w = Window {
             track: ti,
             current: n - 1,
         };
-        let scene = build_scene(&mut routing, w, &self.scene)?;
-        let graph = SemanticGraph::from_scene(&scene, &routing);
+        let scene = build_scene_with(&mut routing, w, &self.scene, &mut scratch.scene)?;
+        scratch.graph.fill_from_scene(&scene, &routing);
         scratch.net.work.scene_ns += ns_since(t_scene);
         let mut modes = ModeSet::default();
-        let (routes, net) = (&mut scratch.routes, &mut scratch.net);
+        let (buf, net, graph) = (&mut scratch.modes, &mut scratch.net, &scratch.graph);
         // A slot has adaptation state only when adaptation is on.
         let adapting = scratch
             .adaptation
             .as_mut()
             .map(|state| Adapting { state, frame });
-        scene_modes(
+        let served = scene_modes(
             &self.model,
             &routing,
             &scene,
-            &graph,
-            routes,
+            graph,
+            buf,
             adapting,
             net,
             &mut modes,
-        )
-        .then_some(modes)
+        );
+        // Also lets go of the scene's routes, so the next tick refills their projections.
+        scratch.scene.recycle(scene);
+        served.then_some(modes)
     }
 }
 
@@ -260,15 +329,27 @@ impl Predictor for HatnPredictor {
 
     fn prepare(&mut self, view: &TickView<'_>) {
         let t0 = Instant::now();
-        let mut order: Vec<usize> = (0..view.agents.len()).collect();
-        order.sort_by_key(|&a| view.track(a).id);
-        self.rec.tracks.clear();
+        // The last tick's routes, shared with the parts that inferred them: dropped here, so
+        // each part holds its projections alone when it runs again.
+        self.routes.clear();
+        let order = &mut self.order;
+        order.clear();
+        order.extend(0..view.agents.len());
+        // Track ids are unique in a tick (the engine rejects duplicates): no stable sort needed.
+        order.sort_unstable_by_key(|&a| view.track(a).id);
+        let tracks = &mut self.rec.tracks;
+        while tracks.len() > order.len()
+            && let Some(t) = tracks.pop()
+        {
+            self.spare_tracks.push(t);
+        }
+        while tracks.len() < order.len() {
+            tracks.push(self.spare_tracks.pop().unwrap_or_else(empty_track));
+        }
         self.track_of
             .resize(view.agents.len().max(self.track_of.len()), 0);
         for (ti, &a) in order.iter().enumerate() {
-            self.rec
-                .tracks
-                .push(online_track(view.track(a), view.stamp_ns));
+            fill_online_track(view.track(a), view.stamp_ns, &mut tracks[ti]);
             self.track_of[a] = ti;
         }
         let w = &mut self.prepare_work;
@@ -278,19 +359,42 @@ impl Predictor for HatnPredictor {
 
     /// Route inference of every vehicle once, before any scene (each needs its neighbours'),
     /// shared over the tick's threads: a track's route depends on its own past only.
+    /// Each route is what `Routing::route` gives at [`NOW_FRAME`] (the same inference and
+    /// projection), its projection written into a buffer this part used before.
     fn prepare_part(&self, view: &TickView<'_>, part: usize, parts: usize) {
         let t0 = Instant::now();
-        let mut out = self.route_parts[part.min(1)]
+        let mut guard = self.route_parts[part.min(1)]
             .lock()
             .unwrap_or_else(PoisonError::into_inner);
-        out.clear();
-        if let Some(map) = view.map {
-            let mut routing = Routing::inferred(map, &self.rec);
-            let tracks = self.rec.tracks.len();
-            for t in (part..tracks).step_by(parts.max(1)) {
-                out.push((t, routing.route(t, NOW_FRAME)));
+        let RoutePart {
+            routes: out,
+            spare,
+            fresh,
+        } = &mut *guard;
+        for (_, route) in out.drain(..) {
+            // Still shared only where something kept a scene from the last tick.
+            if let Some(mut r) = route
+                && Arc::get_mut(&mut r.frenet).is_some()
+            {
+                spare.push(r.frenet);
             }
         }
+        if let Some(map) = view.map {
+            let tracks = &self.rec.tracks;
+            for t in (part..tracks.len()).step_by(parts.max(1)) {
+                let track = &tracks[t];
+                let route = infer_path_at(map, track, NOW_FRAME).map(|path| {
+                    let mut frenet = spare
+                        .pop()
+                        .unwrap_or_else(|| Arc::new(Vec::with_capacity(HISTORY_CAP)));
+                    // Unshared (see above), so this writes in place.
+                    project_onto(map, path, &track.points, Arc::make_mut(&mut frenet));
+                    TrackPath { path, frenet }
+                });
+                out.push((t, route));
+            }
+        }
+        *fresh = true;
         self.routes_ns.fetch_add(ns_since(t0), Ordering::Relaxed);
     }
 
@@ -301,9 +405,12 @@ impl Predictor for HatnPredictor {
         }
         for part in &mut self.route_parts {
             let part = part.get_mut().unwrap_or_else(PoisonError::into_inner);
-            for (t, route) in part.drain(..) {
-                if let Some(r) = self.routes.get_mut(t) {
-                    *r = route;
+            if !std::mem::take(&mut part.fresh) {
+                continue;
+            }
+            for (t, route) in &part.routes {
+                if let Some(r) = self.routes.get_mut(*t) {
+                    r.clone_from(route);
                 }
             }
         }

@@ -17,15 +17,14 @@ use crate::Trajectory;
 use hatn_types::T_F;
 
 use super::model::LearnedModel;
-use super::modes::{ModeSet, scene_modes};
+use super::modes::{ModeBuffers, ModeSet, scene_modes};
 use super::net::Scratch;
-use crate::scene::routes::RouteInference;
 use hatn_types::T_H;
 
 pub struct ModelColumn<'a> {
     model: &'a LearnedModel,
     scratch: Scratch,
-    routes: RouteInference,
+    routes: ModeBuffers,
     modes: ModeSet,
     out: Vec<LearnedOutput>,
 }
@@ -35,7 +34,7 @@ impl<'a> ModelColumn<'a> {
         Self {
             model,
             scratch: Scratch::default(),
-            routes: RouteInference::default(),
+            routes: ModeBuffers::default(),
             modes: ModeSet::default(),
             out: Vec::new(),
         }
@@ -181,7 +180,7 @@ pub fn score_adaptation(
     let base_layer = model.edn.output_parameters();
     let tau = mekf.tau.clamp(1, super::adapt::MAX_TAU);
     let mut s = Scratch::default();
-    let mut routes = RouteInference::default();
+    let mut routes = ModeBuffers::default();
     let mut modes = ModeSet::default();
     let mut state = VehicleAdaptation::new(&base_layer, mekf);
     for (ti, track) in rec.tracks.iter().enumerate() {

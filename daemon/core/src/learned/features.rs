@@ -43,7 +43,7 @@ pub const EDN_IN: usize = 7;
 pub const GOAL_SCALE: f32 = 20.0;
 
 /// One graph as the SGN sees it (row-major, `MAX_NODES` nodes, padded).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct SgnInput {
     /// `[MAX_NODES, T_H, SGN_IN]`
     pub abs: Vec<f32>,
@@ -63,13 +63,23 @@ pub fn is_candidate(g: &SemanticGraph, n: usize) -> bool {
 
 /// The SGN input of one semantic graph (features of the past only).
 pub fn sgn_input(g: &SemanticGraph) -> SgnInput {
+    let mut out = SgnInput::default();
+    sgn_input_into(g, &mut out);
+    out
+}
+
+/// [`sgn_input`] into `out`, its vectors reused (allocates nothing once they are sized).
+pub fn sgn_input_into(g: &SemanticGraph, out: &mut SgnInput) {
     let per_node = T_H * SGN_IN;
-    let mut out = SgnInput {
-        abs: vec![0.0; MAX_NODES * per_node],
-        rel: vec![0.0; MAX_NODES * per_node],
-        node: vec![0.0; MAX_NODES],
-        candidate: vec![0.0; MAX_NODES],
-    };
+    for (v, len) in [
+        (&mut out.abs, MAX_NODES * per_node),
+        (&mut out.rel, MAX_NODES * per_node),
+        (&mut out.node, MAX_NODES),
+        (&mut out.candidate, MAX_NODES),
+    ] {
+        v.clear();
+        v.resize(len, 0.0);
+    }
     for n in 0..g.nodes.len().min(MAX_NODES) {
         out.node[n] = 1.0;
         out.candidate[n] = f32::from(u8::from(is_candidate(g, n)));
@@ -86,17 +96,30 @@ pub fn sgn_input(g: &SemanticGraph) -> SgnInput {
             out.rel[at + NODE_FEATURES] = 1.0;
         }
     }
-    out
 }
+
+/// One EDN input, `[T_H, EDN_IN]` row-major.
+pub type EdnInput = [f32; T_H * EDN_IN];
 
 /// The EDN input `[T_H, EDN_IN]` from the last T_H observations (oldest first) and their
 /// Frenet coordinates on the ego's path; `None` unless exactly T_H of each are given.
 pub fn edn_input(line: &Polyline, past: &[TrackPoint], frenet: &[Frenet]) -> Option<Vec<f32>> {
+    let mut out = [0.0; T_H * EDN_IN];
+    edn_input_into(line, past, frenet, &mut out).then(|| out.to_vec())
+}
+
+/// [`edn_input`] into a fixed array (allocates nothing); `false` (and `out` untouched) unless
+/// exactly T_H of each are given.
+pub fn edn_input_into(
+    line: &Polyline,
+    past: &[TrackPoint],
+    frenet: &[Frenet],
+    out: &mut EdnInput,
+) -> bool {
     if past.len() != T_H || frenet.len() != T_H {
-        return None;
+        return false;
     }
     let now = frenet[T_H - 1];
-    let mut out = Vec::with_capacity(T_H * EDN_IN);
     for k in 0..T_H {
         let f = frenet[k];
         // The first step has no predecessor in the window: repeat the next increment.
@@ -106,7 +129,7 @@ pub fn edn_input(line: &Polyline, past: &[TrackPoint], frenet: &[Frenet]) -> Opt
         let tangent = line.tangent_at(f.s);
         let speed = velocity_in(past, k).dot(tangent);
         let heading = wrap_angle(past[k].yaw - line.heading_at(f.s));
-        out.extend([
+        out[k * EDN_IN..(k + 1) * EDN_IN].copy_from_slice(&[
             ds as f32,
             dd as f32,
             ((f.s - now.s) / 10.0) as f32,
@@ -116,7 +139,7 @@ pub fn edn_input(line: &Polyline, past: &[TrackPoint], frenet: &[Frenet]) -> Opt
             heading as f32,
         ]);
     }
-    Some(out)
+    true
 }
 
 /// Both networks' inputs for one ego scene and its graph, from the past only: the one call of
@@ -126,16 +149,37 @@ pub fn model_inputs(
     scene: &EgoScene,
     graph: &SemanticGraph,
 ) -> Option<(SgnInput, Vec<f32>)> {
+    let mut sgn = SgnInput::default();
+    let mut edn = [0.0; T_H * EDN_IN];
+    model_inputs_into(routing, scene, graph, &mut sgn, &mut edn).then(|| (sgn, edn.to_vec()))
+}
+
+/// [`model_inputs`] into reused buffers (allocates nothing once `sgn` is sized); `false`
+/// without T_H observations up to t.
+pub fn model_inputs_into(
+    routing: &Routing,
+    scene: &EgoScene,
+    graph: &SemanticGraph,
+    sgn: &mut SgnInput,
+    edn: &mut EdnInput,
+) -> bool {
     let track = &routing.rec.tracks[scene.window.track];
     let now = scene.window.current;
-    let first = (now + 1).checked_sub(T_H)?;
+    let Some(first) = (now + 1).checked_sub(T_H) else {
+        return false;
+    };
     let line = &routing.map.path(scene.route.path).line;
-    let edn = edn_input(
-        line,
-        track.points.get(first..=now)?,
-        scene.route.frenet.get(first..=now)?,
-    )?;
-    Some((sgn_input(graph), edn))
+    let (Some(past), Some(frenet)) = (
+        track.points.get(first..=now),
+        scene.route.frenet.get(first..=now),
+    ) else {
+        return false;
+    };
+    if !edn_input_into(line, past, frenet, edn) {
+        return false;
+    }
+    sgn_input_into(graph, sgn);
+    true
 }
 
 /// The EDN targets `[T_F, 2]` (increments of s and d, m) from the Frenet coordinates of the

@@ -18,7 +18,7 @@ use glam::DVec2;
 use hatn_types::{MAX_MODES, T_F, T_H};
 
 use super::adapt::VehicleAdaptation;
-use super::features::{EDN_IN, decode, edn_input};
+use super::features::{EDN_IN, EdnInput, SgnInput, decode, edn_input_into, model_inputs_into};
 use super::model::LearnedModel;
 use super::net::{Increments, Scratch, SgnOutput, ns_since};
 use crate::Trajectory;
@@ -27,7 +27,9 @@ use crate::engine::path_follow::plan;
 use crate::frenet::Frenet;
 use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
-use crate::scene::routes::{RouteCandidate, RouteInference, observations, project_track};
+use crate::scene::routes::{
+    ROUTE_HISTORY, RouteCandidate, RouteInference, RouteObs, observations_into, project_track_into,
+};
 use crate::scene::{EgoScene, Routing, SemanticGraph};
 
 pub const MIN_COMPONENT_WEIGHT: f32 = 0.05;
@@ -184,10 +186,12 @@ pub fn learned_modes(
                 break;
             }
             let line = &x.map.path(r.path).line;
-            let frenet = project_track(line, x.past);
-            let Some(edn) = edn_input(line, x.past, &frenet) else {
+            let mut frenet = [Frenet::default(); T_H];
+            project_track_into(line, x.past, &mut frenet);
+            let mut edn: EdnInput = [0.0; T_H * EDN_IN];
+            if !edn_input_into(line, x.past, &frenet, &mut edn) {
                 continue;
-            };
+            }
             model.edn.encode(&edn, s);
             let along = Along {
                 path: r.path,
@@ -234,30 +238,41 @@ pub fn learned_modes(
     s.work.edn_ns += ns_since(t_edn);
 }
 
+/// The buffers of [`scene_modes`], kept from one call to the next (hatnd keeps one per track
+/// slot): route inference's scratch and the SGN input.
+#[derive(Debug, Clone, Default)]
+pub struct ModeBuffers {
+    pub routes: RouteInference,
+    pub sgn: SgnInput,
+}
+
 /// The modes of one ego scene and its graph, from its inputs ([`super::features::model_inputs`])
 /// and the route candidates inferred from its past: the one call of `hatn eval --model` and of
 /// hatnd, with or without online adaptation. `false` when the model cannot take the scene
-/// (fewer than T_H observations).
+/// (fewer than T_H observations). Allocates nothing once `buf` and `s` are sized.
 #[allow(clippy::too_many_arguments)]
 pub fn scene_modes(
     model: &LearnedModel,
     routing: &Routing,
     scene: &EgoScene,
     graph: &SemanticGraph,
-    routes: &mut RouteInference,
+    buf: &mut ModeBuffers,
     adapt: Option<Adapting<'_>>,
     s: &mut Scratch,
     out: &mut ModeSet,
 ) -> bool {
     let t_inputs = Instant::now();
-    let Some((sgn, edn)) = super::features::model_inputs(routing, scene, graph) else {
+    let (sgn, routes) = (&mut buf.sgn, &mut buf.routes);
+    let mut edn: EdnInput = [0.0; T_H * EDN_IN];
+    if !model_inputs_into(routing, scene, graph, sgn, &mut edn) {
         return false;
-    };
+    }
     let track = &routing.rec.tracks[scene.window.track];
     let now = scene.window.current;
+    let mut obs = [RouteObs::default(); ROUTE_HISTORY];
     let plan = plan(
         routing.map,
-        &observations(track, now),
+        observations_into(track, now, &mut obs),
         velocity(track, now).length(),
         routes,
     );
@@ -271,6 +286,6 @@ pub fn scene_modes(
     };
     s.work.inputs_ns += ns_since(t_inputs);
     s.work.vehicles += 1;
-    learned_modes(model, &sgn, &inputs, adapt, s, out);
+    learned_modes(model, sgn, &inputs, adapt, s, out);
     true
 }

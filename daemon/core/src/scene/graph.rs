@@ -79,7 +79,7 @@ pub struct InsertionLabel {
 pub type StepFeatures = [[f32; NODE_FEATURES]; T_H];
 
 /// An ego's semantic graph with features and labels (see the module docs).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct SemanticGraph {
     pub nodes: Vec<DiaNode>,
     /// Per node, per step (oldest first).
@@ -106,6 +106,29 @@ struct BoundaryState {
 impl SemanticGraph {
     /// Builds the graph of `scene` (labels from the rest of the recording).
     pub fn from_scene(scene: &EgoScene, routing: &Routing) -> Self {
+        let mut g = Self::default();
+        g.fill_from_scene(scene, routing);
+        g
+    }
+
+    /// Empty vectors with room for a full graph, so [`SemanticGraph::fill_from_scene`] never
+    /// grows them for typical scenes.
+    pub fn with_capacity() -> Self {
+        // Nodes beyond MAX_NODES are listed before the cut: room for twice as many.
+        Self {
+            nodes: Vec::with_capacity(2 * MAX_NODES),
+            abs: Vec::with_capacity(MAX_NODES),
+            rel: Vec::with_capacity(MAX_NODES),
+            step_mask: Vec::with_capacity(MAX_NODES),
+            goal: Vec::with_capacity(MAX_NODES),
+            label: None,
+            dropped_nodes: 0,
+        }
+    }
+
+    /// [`SemanticGraph::from_scene`] into `self`, its vectors reused (the one implementation;
+    /// the daemon keeps one graph per track slot).
+    pub fn fill_from_scene(&mut self, scene: &EgoScene, routing: &Routing) {
         let ego_path = routing.map.path(scene.route.path);
         let s_now = scene.s_now();
         let decisive = scene.decisive();
@@ -125,16 +148,19 @@ impl SemanticGraph {
         {
             front = Boundary::Leader;
         }
-        let mut nodes = vec![DiaNode {
+        let nodes = &mut self.nodes;
+        nodes.clear();
+        nodes.push(DiaNode {
             conflict: None,
             front,
             rear: Boundary::Ego,
-        }];
+        });
 
-        let mut order: Vec<usize> = Vec::with_capacity(scene.conflicts.len());
-        order.extend(decisive);
-        order.extend((0..scene.conflicts.len()).filter(|&c| Some(c) != decisive));
-        for &c in &order {
+        // The decisive conflict first, then the others in order along the ego's path.
+        let order = decisive
+            .into_iter()
+            .chain((0..scene.conflicts.len()).filter(|&c| Some(c) != decisive));
+        for c in order {
             let conflict = &scene.conflicts[c];
             let (rep, _) = conflict.representative();
             let rep_len = routing.map.path(rep).length();
@@ -183,23 +209,18 @@ impl SemanticGraph {
             extrapolated: false,
         }));
 
-        let dropped_nodes = nodes.len().saturating_sub(MAX_NODES);
+        self.dropped_nodes = nodes.len().saturating_sub(MAX_NODES);
         nodes.truncate(MAX_NODES);
-        let label = label.filter(|l| l.node < nodes.len());
+        self.label = label.filter(|l| l.node < nodes.len());
 
-        let mut g = SemanticGraph {
-            abs: Vec::with_capacity(nodes.len()),
-            rel: Vec::with_capacity(nodes.len()),
-            step_mask: Vec::with_capacity(nodes.len()),
-            goal: Vec::with_capacity(nodes.len()),
-            nodes,
-            label,
-            dropped_nodes,
-        };
+        self.abs.clear();
+        self.rel.clear();
+        self.step_mask.clear();
+        self.goal.clear();
         let ctx = Ctx { scene, routing };
         let reference_s = decisive.map_or(ego_path.length(), |c| scene.conflicts[c].s_ego);
-        for n in 0..g.nodes.len() {
-            let node = g.nodes[n];
+        for n in 0..self.nodes.len() {
+            let node = self.nodes[n];
             let mut abs = [[0f32; NODE_FEATURES]; T_H];
             let mut rel = [[0f32; NODE_FEATURES]; T_H];
             let mut mask = [false; T_H];
@@ -211,7 +232,7 @@ impl SemanticGraph {
                     }
                     Some(c) => (
                         ctx.conflict_features(node, &scene.conflicts[c], k),
-                        ctx.reference_features(g.nodes[0], scene.conflicts[c].s_ego, k),
+                        ctx.reference_features(self.nodes[0], scene.conflicts[c].s_ego, k),
                     ),
                 };
                 if let (Some(own), Some(reference)) = (own, reference) {
@@ -226,12 +247,11 @@ impl SemanticGraph {
                     }
                 }
             }
-            g.abs.push(abs);
-            g.rel.push(rel);
-            g.step_mask.push(mask);
-            g.goal.push(ctx.goal(node));
+            self.abs.push(abs);
+            self.rel.push(rel);
+            self.step_mask.push(mask);
+            self.goal.push(ctx.goal(node));
         }
-        g
     }
 
     /// Whether the graph has a DIA beyond the ego's own.

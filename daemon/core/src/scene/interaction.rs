@@ -125,13 +125,120 @@ pub fn heading_on_path(relative: f64) -> f64 {
 
 /// Builds the ego's scene at its window's current time; `None` when the ego has no route.
 pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> Option<EgoScene> {
+    build_scene_with(routing, window, cfg, &mut SceneBuffers::default())
+}
+
+/// The buffers of [`build_scene_with`], kept between scenes so that building one allocates
+/// nothing once they have grown to the largest scene seen.
+#[derive(Debug, Default)]
+pub struct SceneBuffers {
+    others: Vec<usize>,
+    raw: Vec<(f64, PathId, f64, DVec2)>,
+    /// The conflicts vector of the next scene (empty)...
+    conflicts: Vec<ActiveConflict>,
+    /// ...and conflicts of earlier scenes, emptied, whose vectors the next ones reuse...
+    spare: Vec<ActiveConflict>,
+    /// ...each with room for the most paths and vehicles one conflict has had (rounded up to a
+    /// power of two): spares are drawn in no particular order, so each grown only when it
+    /// overflowed would go on growing long after warm-up.
+    room: (usize, usize),
+}
+
+impl SceneBuffers {
+    /// Buffers for any scene of `agents` agents on `map`: a scene's conflicts are some of its
+    /// path's, so there is a spare for each conflict of the path with the most.
+    pub fn for_map(map: &Map, agents: usize) -> Self {
+        // Paths and vehicles at one conflict: a few (the room grows to what scenes need).
+        const ROOM: usize = 8;
+        let conflicts = map
+            .conflicts_by_path
+            .iter()
+            .map(Vec::len)
+            .max()
+            .unwrap_or(0);
+        let mut spare = Vec::with_capacity(conflicts);
+        spare.extend((0..conflicts).map(|_| ActiveConflict {
+            s_ego: 0.0,
+            position: DVec2::ZERO,
+            paths: Vec::with_capacity(ROOM),
+            vehicles: Vec::with_capacity(ROOM),
+        }));
+        Self {
+            others: Vec::with_capacity(agents),
+            raw: Vec::with_capacity(conflicts),
+            conflicts: Vec::with_capacity(conflicts),
+            spare,
+            room: (ROOM, ROOM),
+        }
+    }
+
+    /// Takes back a scene's vectors (and drops its share of the routes) for the next scene.
+    pub fn recycle(&mut self, scene: EgoScene) {
+        let mut conflicts = scene.conflicts;
+        for c in conflicts.drain(..) {
+            self.put_spare(c);
+        }
+        if conflicts.capacity() > self.conflicts.capacity() {
+            self.conflicts = conflicts;
+        }
+    }
+
+    /// Empties `c` into the spares, with [`SceneBuffers::room`].
+    fn put_spare(&mut self, mut c: ActiveConflict) {
+        c.paths.clear();
+        c.vehicles.clear();
+        c.paths.reserve(self.room.0);
+        c.vehicles.reserve(self.room.1);
+        self.spare.push(c);
+    }
+
+    /// A conflict with empty vectors: a spare one where there is one.
+    fn conflict(&mut self, s_ego: f64, position: DVec2) -> ActiveConflict {
+        let mut c = self.spare.pop().unwrap_or_else(|| ActiveConflict {
+            s_ego,
+            position,
+            paths: Vec::with_capacity(self.room.0),
+            vehicles: Vec::with_capacity(self.room.1),
+        });
+        c.s_ego = s_ego;
+        c.position = position;
+        c
+    }
+
+    /// Raises the room to fit every conflict of `groups`, and every spare to the room.
+    fn fit(&mut self, groups: &[ActiveConflict]) {
+        let most = |f: fn(&ActiveConflict) -> usize| {
+            groups.iter().map(f).max().unwrap_or(0).next_power_of_two()
+        };
+        let room = (
+            self.room.0.max(most(|c| c.paths.len())),
+            self.room.1.max(most(|c| c.vehicles.len())),
+        );
+        if room != self.room {
+            self.room = room;
+            for c in &mut self.spare {
+                c.paths.reserve(room.0);
+                c.vehicles.reserve(room.1);
+            }
+        }
+    }
+}
+
+/// [`build_scene`] with reusable buffers: the one implementation, offline and in the daemon
+/// (which gives the scene back with [`SceneBuffers::recycle`]).
+pub fn build_scene_with(
+    routing: &mut Routing,
+    window: Window,
+    cfg: &SceneConfig,
+    buf: &mut SceneBuffers,
+) -> Option<EgoScene> {
     let map = routing.map;
     let rec = routing.rec;
     let ego = rec.tracks.get(window.track)?;
     let now = ego.points.get(window.current)?;
     let frame = now.frame;
     let route = routing.route(window.track, frame)?;
-    let ego_f = route.frenet[window.current];
+    let ego_f = *route.frenet.get(window.current)?;
     let (ego_speed, _) = along_path(
         map,
         route.path,
@@ -141,15 +248,17 @@ pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> 
     );
     let ego_line = &map.path(route.path).line;
 
-    let others: Vec<usize> = rec
-        .at_frame(frame)
-        .map(|(i, _)| i)
-        .filter(|&i| i != window.track)
-        .collect();
+    let others = &mut buf.others;
+    others.clear();
+    others.extend(
+        rec.at_frame(frame)
+            .map(|(i, _)| i)
+            .filter(|&i| i != window.track),
+    );
 
     // Leader: nearest vehicle ahead whose position lies in the ego's lane.
     let mut leader: Option<(f64, usize)> = None;
-    for &i in &others {
+    for &i in others.iter() {
         let Some(p) = rec.tracks[i].at_frame(frame) else {
             continue;
         };
@@ -172,17 +281,21 @@ pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> 
 
     // Conflicts ahead (or just passed), near enough to the ego, grouped by lane.
     let ego_reach = cfg.near_m.max(cfg.near_s * ego_speed.max(0.0));
-    let mut raw: Vec<(f64, PathId, f64, DVec2)> = map
-        .conflicts_on(route.path)
-        .filter(|c| {
-            let ahead = c.s_self - ego_f.s;
-            ahead > -cfg.ego_passed_m && ahead <= ego_reach
-        })
-        .map(|c| (c.s_self, c.other, c.s_other, c.point.position))
-        .collect();
+    let raw = &mut buf.raw;
+    raw.clear();
+    raw.extend(
+        map.conflicts_on(route.path)
+            .filter(|c| {
+                let ahead = c.s_self - ego_f.s;
+                ahead > -cfg.ego_passed_m && ahead <= ego_reach
+            })
+            .map(|c| (c.s_self, c.other, c.s_other, c.point.position)),
+    );
     raw.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut groups: Vec<ActiveConflict> = Vec::new();
-    for (s_self, other, s_other, position) in raw {
+    // Empty: `recycle` empties the vector it keeps.
+    let mut groups = std::mem::take(&mut buf.conflicts);
+    for i in 0..buf.raw.len() {
+        let (s_self, other, s_other, position) = buf.raw[i];
         let heading = map.path(other).line.heading_at(s_other);
         let joined = groups.iter_mut().find(|g| {
             let (rp, rs) = g.representative();
@@ -196,17 +309,16 @@ pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> 
                     g.paths.push((other, s_other));
                 }
             }
-            None => groups.push(ActiveConflict {
-                s_ego: s_self,
-                position,
-                paths: vec![(other, s_other)],
-                vehicles: Vec::new(),
-            }),
+            None => {
+                let mut g = buf.conflict(s_self, position);
+                g.paths.push((other, s_other));
+                groups.push(g);
+            }
         }
     }
 
     if !groups.is_empty() {
-        for &i in &others {
+        for &i in buf.others.iter() {
             let Some(r) = routing.route(i, frame) else {
                 continue;
             };
@@ -234,7 +346,16 @@ pub fn build_scene(routing: &mut Routing, window: Window, cfg: &SceneConfig) -> 
             }
         }
     }
-    groups.retain(|g| !g.vehicles.is_empty());
+    buf.fit(&groups);
+    // Conflicts without vehicles are dropped (in order, as `retain` would), their vectors kept.
+    let mut i = 0;
+    while i < groups.len() {
+        if groups[i].vehicles.is_empty() {
+            buf.put_spare(groups.remove(i));
+        } else {
+            i += 1;
+        }
+    }
     for g in &mut groups {
         g.vehicles.sort_by(|a, b| {
             a.dist_now

@@ -31,7 +31,9 @@ pub mod routes;
 
 pub use batch::GraphBatch;
 pub use graph::{Boundary, DiaNode, InsertionLabel, SemanticGraph, StaticKind};
-pub use interaction::{ActiveConflict, ConflictVehicle, EgoScene, Leader, build_scene};
+pub use interaction::{
+    ActiveConflict, ConflictVehicle, EgoScene, Leader, SceneBuffers, build_scene, build_scene_with,
+};
 pub use routes::{RouteMode, Routing, TrackPath};
 
 /// Most nodes of one graph in the padded tensors; larger graphs are truncated (see

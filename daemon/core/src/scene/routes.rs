@@ -50,10 +50,14 @@ pub enum RouteMode {
 }
 
 /// A track on one reference path: `frenet[i]` is `track.points[i]` in that path's frame.
+///
+/// The coordinates are shared (scenes hold their vehicles' routes) and growable, so a holder of
+/// the only reference refills them in place ([`Arc::get_mut`]): the daemon reuses each tick's
+/// projections the next tick rather than allocating them again.
 #[derive(Debug, Clone)]
 pub struct TrackPath {
     pub path: PathId,
-    pub frenet: Arc<[Frenet]>,
+    pub frenet: Arc<Vec<Frenet>>,
 }
 
 /// Routes of the vehicles of one recording, cached per track (oracle) or per track and frame
@@ -64,7 +68,7 @@ pub struct Routing<'a> {
     mode: RouteMode,
     oracle: Vec<Option<TrackPath>>,
     inferred: HashMap<(usize, i64), Option<PathId>>,
-    projected: HashMap<(usize, PathId), Arc<[Frenet]>>,
+    projected: HashMap<(usize, PathId), Arc<Vec<Frenet>>>,
     /// Routes already inferred at `seed_frame`, one per track (see [`Routing::inferred_seeded`]),
     /// read in place rather than copied into the caches.
     seed: &'a [Option<TrackPath>],
@@ -150,13 +154,7 @@ impl<'a> Routing<'a> {
                 let path = match self.inferred.get(&(track, frame)) {
                     Some(p) => *p,
                     None => {
-                        let t = self.rec.tracks.get(track)?;
-                        let idx = frame - t.first_frame();
-                        let p = if idx >= 0 && (idx as usize) < t.points.len() {
-                            infer_path(self.map, t, idx as usize)
-                        } else {
-                            None
-                        };
+                        let p = infer_path_at(self.map, self.rec.tracks.get(track)?, frame);
                         self.inferred.insert((track, frame), p);
                         p
                     }
@@ -170,7 +168,7 @@ impl<'a> Routing<'a> {
     }
 
     /// The whole of `track` projected onto `path` (cached).
-    pub fn on_path(&mut self, track: usize, path: PathId) -> Arc<[Frenet]> {
+    pub fn on_path(&mut self, track: usize, path: PathId) -> Arc<Vec<Frenet>> {
         if let Some(Some(seeded)) = self.seed.get(track)
             && seeded.path == path
         {
@@ -179,27 +177,54 @@ impl<'a> Routing<'a> {
         if let Some(f) = self.projected.get(&(track, path)) {
             return f.clone();
         }
-        let line = &self.map.path(path).line;
-        let f: Arc<[Frenet]> = project_track(line, &self.rec.tracks[track].points).into();
+        let mut f = Vec::new();
+        project_onto(self.map, path, &self.rec.tracks[track].points, &mut f);
+        let f = Arc::new(f);
         self.projected.insert((track, path), f.clone());
         f
     }
 }
 
+/// The inferred path of `track` at `frame` (`None` outside the track): what
+/// [`Routing::route`] infers on a cache miss, and the daemon for every track once a tick.
+pub fn infer_path_at(map: &Map, track: &Track, frame: i64) -> Option<PathId> {
+    let idx = usize::try_from(frame - track.first_frame()).ok()?;
+    if idx < track.points.len() {
+        infer_path(map, track, idx)
+    } else {
+        None
+    }
+}
+
+/// `points` projected onto `path` into `out` (cleared; its capacity reused): the projection of
+/// [`Routing::on_path`].
+pub fn project_onto(map: &Map, path: PathId, points: &[TrackPoint], out: &mut Vec<Frenet>) {
+    out.clear();
+    out.resize(points.len(), Frenet::default());
+    project_track_into(&map.path(path).line, points, out);
+}
+
 /// Projects each point, searching near the previous projection (continuity).
 pub fn project_track(line: &Polyline, points: &[TrackPoint]) -> Vec<Frenet> {
-    let mut out: Vec<Frenet> = Vec::with_capacity(points.len());
-    for (i, p) in points.iter().enumerate() {
-        let f = match out.last() {
-            None => line.project(p.pos),
-            Some(prev) => {
-                let step = (p.pos - points[i - 1].pos).length();
-                line.project_near(p.pos, prev.s - step - 2.0, prev.s + step + 2.0)
+    let mut out = vec![Frenet::default(); points.len()];
+    project_track_into(line, points, &mut out);
+    out
+}
+
+/// [`project_track`] into `out`: `out[i]` is `points[i]` projected (as many as both hold), so a
+/// fixed window needs no allocation.
+pub fn project_track_into(line: &Polyline, points: &[TrackPoint], out: &mut [Frenet]) {
+    for i in 0..points.len().min(out.len()) {
+        let p = points[i].pos;
+        out[i] = match i.checked_sub(1) {
+            None => line.project(p),
+            Some(j) => {
+                let prev = out[j];
+                let step = (p - points[j].pos).length();
+                line.project_near(p, prev.s - step - 2.0, prev.s + step + 2.0)
             }
         };
-        out.push(f);
     }
-    out
 }
 
 /// One past observation as route inference sees it (offline from a recording, online from
@@ -215,20 +240,31 @@ pub struct RouteObs {
 
 /// The last [`ROUTE_HISTORY`] observations of `track` up to `current`, newest last.
 pub fn observations(track: &Track, current: usize) -> Vec<RouteObs> {
+    let mut buf = [RouteObs::default(); ROUTE_HISTORY];
+    observations_into(track, current, &mut buf).to_vec()
+}
+
+/// [`observations`] written into `out`; returns the part written (allocates nothing).
+pub fn observations_into<'o>(
+    track: &Track,
+    current: usize,
+    out: &'o mut [RouteObs; ROUTE_HISTORY],
+) -> &'o [RouteObs] {
     let first = (current + 1).saturating_sub(ROUTE_HISTORY);
-    let Some(cur) = track.points.get(current) else {
-        return Vec::new();
+    let (Some(cur), Some(past)) = (track.points.get(current), track.points.get(first..=current))
+    else {
+        return &[];
     };
     let dt = hatn_types::DT_S_F64;
-    track.points[first..=current]
-        .iter()
-        .map(|p| RouteObs {
+    for (o, p) in out.iter_mut().zip(past) {
+        *o = RouteObs {
             // Whole frames times the period: exactly what the frame arithmetic gave before.
             t_s: (p.frame - cur.frame) as f64 * dt,
             pos: p.pos,
             yaw: p.yaw,
-        })
-        .collect()
+        };
+    }
+    &out[..past.len()]
 }
 
 /// One scored candidate path.
@@ -433,9 +469,10 @@ fn same_future(map: &Map, a: &RouteCandidate, b: &RouteCandidate, horizon_m: f64
 /// The most likely path of `track` at observation `current`, from its last [`ROUTE_HISTORY`]
 /// observations only (see the module docs).
 pub fn infer_path(map: &Map, track: &Track, current: usize) -> Option<PathId> {
-    let hist = observations(track, current);
+    let mut buf = [RouteObs::default(); ROUTE_HISTORY];
+    let hist = observations_into(track, current, &mut buf);
     let mut inference = RouteInference::default();
-    inference.infer(map, &hist).first().map(|c| c.path)
+    inference.infer(map, hist).first().map(|c| c.path)
 }
 
 /// Where a constant speed and yaw rate (from the history) put the vehicle in [`LOOKAHEAD_S`].

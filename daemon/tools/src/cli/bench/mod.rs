@@ -114,8 +114,8 @@ pub struct BenchReport {
     pub tick_one_thread_p99_us: PerVehicles,
     /// Share of the vehicles the model served (the rest: fallbacks, e.g. short histories).
     pub model_served_fraction: PerVehicles,
-    /// Heap allocations per tick after warm-up (median, one thread): what the tick still
-    /// allocates (the learned path's per-tick recording and scenes; the kinematic paths none).
+    /// Heap allocations per tick after warm-up (median, one thread): none once the buffers
+    /// have grown (a slot's scene buffers grow when it first meets a larger scene).
     pub allocations_per_tick: PerVehicles,
     /// The vehicle count of `stages_us`, `flops_per_tick_64` and the IPC figures: 64 unless
     /// `--vehicles` leaves it out.
