@@ -35,7 +35,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
-use hatn_types::{AgentKind, AgentPrediction, DT_S, MAX_AGENTS, MAX_DIA, T_H, status};
+use hatn_types::{
+    AgentKind, AgentPrediction, DT_S, MAX_AGENTS, MAX_DIA, MAX_MODES, T_F, T_H, status,
+};
 
 use super::path_cv::PathCv;
 use super::predictor::{Predictor, TickView};
@@ -44,9 +46,9 @@ use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::frenet::Frenet;
 use crate::learned::LearnedModel;
 use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
-use crate::learned::features::sgn_input_into;
+use crate::learned::features::{EDN_IN, sgn_input_into};
 use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
-use crate::learned::net::{Scratch, SgnOutput, Work, ns_since};
+use crate::learned::net::{DecodeRow, Scratch, SgnOutput, Work, ns_since};
 use crate::map::Map;
 use crate::scene::routes::{TrackPath, infer_path_at, project_onto};
 use crate::scene::{Routing, SceneBuffers, SceneConfig, SemanticGraph, build_scene_with};
@@ -137,6 +139,18 @@ impl SlotScratch {
         model
             .sgn
             .forward(sgn, &mut self.net, &mut SgnOutput::default());
+        // The EDN's follow how many modes are decoded at once: one pass of MAX_MODES rows
+        // sizes them for any vehicle.
+        const ROW: usize = T_H * EDN_IN;
+        model
+            .edn
+            .encode_rows(&[0.0; MAX_MODES * ROW], MAX_MODES, &mut self.net);
+        self.net.select_contexts(&[0; MAX_MODES]);
+        let rows = [DecodeRow::of(&[0.0; ROW], 0.0, None); MAX_MODES];
+        let mut increments = [[0.0; 2 * T_F]; MAX_MODES];
+        model
+            .edn
+            .decode_rows(&rows, 0, 0, T_F, &mut self.net, &mut increments);
         self.net.work = work;
     }
 }
