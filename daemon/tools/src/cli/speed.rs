@@ -218,8 +218,7 @@ pub fn speed(
                     // their Jacobian (what `observe` runs once τ frames are in).
                     fast.edn
                         .decode_adapted(edn, goal, Some(theta), horizon, &mut s, &mut inc);
-                    let last = (T_H - 1) * EDN_IN;
-                    let prev = [edn[last], edn[last + 1]];
+                    let prev = DecodeRow::of(edn, goal, None).prev;
                     fast.edn
                         .first_steps_from_context(prev, goal, theta, tau, &mut s, &mut inc);
                 } else {

@@ -113,9 +113,8 @@ impl Edn {
         s: &mut Scratch,
         out: &mut Increments,
     ) {
-        let last = (T_H - 1) * EDN_IN;
-        let prev = [history[last], history[last + 1]];
-        self.decode_steps(prev, goal_m, output, adapted_steps, 0, T_F, s, out);
+        let row = [DecodeRow::of(history, goal_m, output)];
+        self.decode_rows(&row, adapted_steps, 0, T_F, s, std::slice::from_mut(out));
     }
 
     /// [`Edn::decode_adapted`] that also leaves in `s.jacobian` the exact Jacobian of the first
@@ -134,19 +133,10 @@ impl Edn {
         s: &mut Scratch,
         out: &mut Increments,
     ) {
-        let last = (T_H - 1) * EDN_IN;
-        let prev = [history[last], history[last + 1]];
         let tau = tau.clamp(1, T_F);
-        self.decode_steps(
-            prev,
-            goal_m,
-            output,
-            adapted_steps.max(tau),
-            tau,
-            T_F,
-            s,
-            out,
-        );
+        let row = [DecodeRow::of(history, goal_m, output)];
+        let adapted_steps = adapted_steps.max(tau);
+        self.decode_rows(&row, adapted_steps, tau, T_F, s, std::slice::from_mut(out));
     }
 
     /// Decodes from the context in `s.context` and the current increment `prev`; with
