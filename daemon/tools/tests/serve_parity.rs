@@ -13,6 +13,7 @@ use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor};
 use hatn_core::eval::{LearnedPredictor as _, assign_recording};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
+use hatn_core::learned::calibration::Calibration;
 use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{Routing, SceneConfig, SemanticGraph, build_scene};
@@ -90,13 +91,13 @@ fn worst_difference<P: Predictor>(
     engine: &mut Engine<P>,
     rec: &Recording,
     offline: &HashMap<(u32, i64), Trajectory>,
-    mut each: impl FnMut(&AgentPrediction, bool),
+    mut each: impl FnMut(i64, &AgentPrediction, bool),
 ) -> f64 {
     let (mut compared, mut worst) = (0usize, 0.0f64);
     serve_frames(engine, rec, |f, frame| {
         for a in frame.agents() {
             let truth = offline.get(&(a.track_id, f));
-            each(a, truth.is_some());
+            each(f, a, truth.is_some());
             let Some(truth) = truth else {
                 continue;
             };
@@ -120,11 +121,13 @@ fn worst_difference<P: Predictor>(
 
 /// With online adaptation, the engine serves each vehicle what `hatn eval --adapt --route
 /// inferred` predicts for it (each vehicle's filter fed the same observations in the same
-/// order), flags it ADAPTED, and the adapted trajectories differ from the trained ones.
+/// order), flags it ADAPTED, and the adapted trajectories differ from the trained ones; with a
+/// calibration fitted to adaptation, each adapted vehicle's `sigma` is the radius offline
+/// evaluation scores it with, scaled by its own filter's spread.
 #[test]
 fn the_engine_adapts_as_offline_evaluation_does() {
     let (map, rec) = simulated_recording(22);
-    let model = Arc::new(builtin_model());
+    let mut model = builtin_model();
     let mekf = MekfConfig {
         tau: 2,
         sigma_r: 1e-4,
@@ -155,6 +158,16 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     let base = scores.base.summary();
     let adapted = scores.adapted.summary();
     assert_ne!(base.ade_3s, adapted.ade_3s, "adaptation changed nothing");
+    let mut calibration = Calibration::from_errors(&scores.base_errors).expect("samples");
+    assert!(calibration.fit_adapted(&scores.adapted_errors, &scores.adapted_spreads));
+    let spreads: HashMap<(u32, i64), Option<f32>> = scores
+        .trajectories
+        .iter()
+        .zip(&scores.adapted_spreads)
+        .map(|(&(id, f, _), &u)| ((id, f), u))
+        .collect();
+    model.calibration = Some(calibration.clone());
+    let model = Arc::new(model);
 
     let config = EngineConfig {
         threads: 2,
@@ -164,7 +177,9 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
     let mut flagged = 0usize;
-    let worst = worst_difference(&mut engine, &rec, &offline, |a, scored| {
+    let mut radii_3s = Vec::new();
+    let mut expected = [0.0f32; T_F];
+    let worst = worst_difference(&mut engine, &rec, &offline, |f, a, scored| {
         assert!(
             a.modes()
                 .iter()
@@ -172,7 +187,27 @@ fn the_engine_adapts_as_offline_evaluation_does() {
             "a non-finite served position"
         );
         flagged += usize::from(scored && a.status & status::ADAPTED != 0);
+        let Some(&spread) = spreads.get(&(a.track_id, f)) else {
+            return;
+        };
+        calibration.sigma_into(spread, &mut expected);
+        let served = a.modes()[0].sigma;
+        for (s, e) in served.iter().zip(&expected) {
+            assert!(
+                (s - e).abs() <= 1e-2 * e,
+                "track {} frame {f}: sigma {s} served, {e} offline",
+                a.track_id
+            );
+        }
+        if spread.is_some() {
+            radii_3s.push(served[T_F - 1]);
+        }
     });
+    radii_3s.sort_by(f32::total_cmp);
+    assert!(
+        radii_3s.len() > 20 && radii_3s[radii_3s.len() - 1] > 1.2 * radii_3s[0],
+        "adapted vehicles' radii do not follow their filters: {radii_3s:?}"
+    );
     let compared = offline.len();
     assert!(
         flagged * 10 >= compared * 9,
@@ -219,7 +254,7 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
     };
     let predictor = HatnPredictor::new(model.clone(), PathCv::default());
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
-    let worst = worst_difference(&mut engine, rec, &offline, |a, _| {
+    let worst = worst_difference(&mut engine, rec, &offline, |_, a, _| {
         assert!(
             a.status & status::ADAPTED == 0,
             "adapted without adaptation"

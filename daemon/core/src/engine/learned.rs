@@ -445,16 +445,27 @@ impl Predictor for HatnPredictor {
             return;
         };
         let cv = &self.fallback.cv;
-        let calibrated = self.model.calibration.as_ref().map(|c| &c.sigma_m);
+        // The model's calibrated radius (scaled by the vehicle's filter spread once it is
+        // adapted); without a calibration, the CV band.
+        let mut sigma = [0.0f32; T_F];
+        match &self.model.calibration {
+            Some(c) => {
+                let spread = scratch.adaptation.as_ref().and_then(|a| a.spread_m());
+                c.sigma_into(spread, &mut sigma);
+            }
+            None => {
+                for (k, s) in sigma.iter_mut().enumerate() {
+                    *s = cv.sigma0_m + cv.sigma_per_s * (k + 1) as f32 * DT_S;
+                }
+            }
+        }
         for (mode, m) in out.modes.iter_mut().zip(set.modes()) {
             mode.probability = m.probability;
             mode.route_id = m.path;
             for (k, p) in m.trajectory.iter().enumerate() {
-                let t = (k + 1) as f32 * DT_S;
                 mode.points[k] = [p.x as f32, p.y as f32];
-                // The model's calibrated radius; without a calibration, the CV band.
-                mode.sigma[k] = calibrated.map_or(cv.sigma0_m + cv.sigma_per_s * t, |c| c[k]);
             }
+            mode.sigma = sigma;
         }
         out.num_modes = set.n as u32;
         let intention = &set.intention;

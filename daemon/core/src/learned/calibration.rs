@@ -2,6 +2,11 @@
 //! position with probability [`ONE_SIGMA_COVERAGE`] on validation data, written beside the
 //! weights by `hatn eval --model DIR --calibrate` and served by hatnd as each mode's `sigma`.
 //! `2 sigma` is the band planners use as "2σ"; `hatn eval` reports how often each holds.
+//!
+//! With online adaptation the radius of a vehicle whose filter has corrected it is instead a
+//! per-step multiple of that filter's spread ([`crate::learned::adapt::VehicleAdaptation::spread_m`]),
+//! fitted the same way (`hatn eval --calibrate --adapt`), so it widens for a vehicle the model
+//! keeps missing and narrows for one it follows.
 
 use std::path::Path;
 
@@ -22,6 +27,38 @@ pub struct Calibration {
     pub samples: usize,
     /// The radius per future step (T_F values, m).
     pub sigma_m: Vec<f32>,
+    /// The radius of adapted predictions (absent: adapted vehicles get `sigma_m` too).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapted: Option<AdaptedCalibration>,
+}
+
+/// The radius of a prediction from an adapted output layer: `sigma_per_spread[k]` times the
+/// vehicle's filter spread at step k, holding [`ONE_SIGMA_COVERAGE`] on validation data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptedCalibration {
+    /// Validation samples with a spread it was fitted on.
+    pub samples: usize,
+    /// Radius per unit of spread, per future step (T_F values).
+    pub sigma_per_spread: Vec<f32>,
+}
+
+/// Smallest served radius (m): a planner divides by it.
+const MIN_SIGMA_M: f32 = 1e-3;
+
+/// Per column k of `rows`, the value below which [`ONE_SIGMA_COVERAGE`] of them lie.
+fn one_sigma_quantiles(rows: &[[f32; T_F]]) -> Vec<f32> {
+    let mut column = vec![0.0f32; rows.len()];
+    let at = ((rows.len() as f64 * ONE_SIGMA_COVERAGE).ceil() as usize).clamp(1, rows.len());
+    (0..T_F)
+        .map(|k| {
+            for (c, e) in column.iter_mut().zip(rows) {
+                *c = e[k];
+            }
+            column.sort_by(f32::total_cmp);
+            column[at - 1]
+        })
+        .collect()
 }
 
 impl Calibration {
@@ -31,24 +68,52 @@ impl Calibration {
         if errors.is_empty() {
             return None;
         }
-        let mut column = vec![0.0f32; errors.len()];
-        let sigma_m = (0..T_F)
-            .map(|k| {
-                for (c, e) in column.iter_mut().zip(errors) {
-                    *c = e[k];
-                }
-                column.sort_by(f32::total_cmp);
-                let at = ((errors.len() as f64 * ONE_SIGMA_COVERAGE).ceil() as usize)
-                    .clamp(1, errors.len());
-                // Never zero: a planner divides by it.
-                column[at - 1].max(1e-3)
-            })
+        let sigma_m = one_sigma_quantiles(errors)
+            .into_iter()
+            .map(|s| s.max(MIN_SIGMA_M))
             .collect();
         Some(Self {
             coverage: ONE_SIGMA_COVERAGE,
             samples: errors.len(),
             sigma_m,
+            adapted: None,
         })
+    }
+
+    /// Fits [`Calibration::adapted`] to the adapted predictions' `errors` and the filter spread
+    /// each was served with (`None`: not corrected yet, served `sigma_m`); `false` (and
+    /// nothing changed) without a sample that has a positive spread.
+    pub fn fit_adapted(&mut self, errors: &[[f32; T_F]], spreads: &[Option<f32>]) -> bool {
+        let ratios: Vec<[f32; T_F]> = errors
+            .iter()
+            .zip(spreads)
+            .filter_map(|(e, u)| u.filter(|u| *u > 0.0).map(|u| e.map(|v| v / u)))
+            .collect();
+        if ratios.is_empty() {
+            return false;
+        }
+        self.adapted = Some(AdaptedCalibration {
+            samples: ratios.len(),
+            sigma_per_spread: one_sigma_quantiles(&ratios),
+        });
+        true
+    }
+
+    /// The radius (m) at each step for a prediction whose vehicle's filter spread is `spread`
+    /// (`None`: not adapted), into `out` (T_F values).
+    pub fn sigma_into(&self, spread: Option<f32>, out: &mut [f32]) {
+        match (&self.adapted, spread) {
+            (Some(a), Some(u)) => {
+                for (o, c) in out.iter_mut().zip(&a.sigma_per_spread) {
+                    *o = (c * u).max(MIN_SIGMA_M);
+                }
+            }
+            _ => {
+                for (o, s) in out.iter_mut().zip(&self.sigma_m) {
+                    *o = *s;
+                }
+            }
+        }
     }
 
     pub fn validate(&self) -> anyhow::Result<()> {
@@ -61,6 +126,19 @@ impl Calibration {
             self.sigma_m.iter().all(|s| s.is_finite() && *s > 0.0),
             "sigma_m must be positive numbers"
         );
+        if let Some(a) = &self.adapted {
+            anyhow::ensure!(
+                a.sigma_per_spread.len() == T_F,
+                "adapted.sigma_per_spread has {} steps, the model predicts {T_F}",
+                a.sigma_per_spread.len()
+            );
+            anyhow::ensure!(
+                a.sigma_per_spread
+                    .iter()
+                    .all(|s| s.is_finite() && *s >= 0.0),
+                "adapted.sigma_per_spread must be non-negative numbers"
+            );
+        }
         Ok(())
     }
 
@@ -90,6 +168,8 @@ impl Calibration {
 #[derive(Debug, Clone, Copy)]
 pub struct Coverage {
     inside: [[u64; 2]; T_F],
+    /// Sum of the radii (m), per step: how sharp the band is at its coverage.
+    sigma_sum: [f64; T_F],
     samples: u64,
 }
 
@@ -97,6 +177,7 @@ impl Default for Coverage {
     fn default() -> Self {
         Self {
             inside: [[0; 2]; T_F],
+            sigma_sum: [0.0; T_F],
             samples: 0,
         }
     }
@@ -107,6 +188,7 @@ impl Coverage {
         for (k, (e, s)) in errors.iter().zip(sigma).enumerate() {
             self.inside[k][0] += u64::from(*e <= *s);
             self.inside[k][1] += u64::from(*e <= 2.0 * s);
+            self.sigma_sum[k] += f64::from(*s);
         }
         self.samples += 1;
     }
@@ -119,6 +201,11 @@ impl Coverage {
     pub fn at(&self, k: usize) -> [f64; 2] {
         let n = self.samples.max(1) as f64;
         [self.inside[k][0] as f64 / n, self.inside[k][1] as f64 / n]
+    }
+
+    /// The mean radius (m) at step `k`.
+    pub fn mean_sigma(&self, k: usize) -> f64 {
+        self.sigma_sum[k] / self.samples.max(1) as f64
     }
 
     /// Over all steps.
@@ -154,5 +241,48 @@ mod tests {
         assert_eq!(Calibration::load(dir.path()).expect("loads"), Some(c));
         std::fs::write(dir.path().join(CALIBRATION_FILE), "{\"coverage\": 1}").expect("write");
         assert!(Calibration::load(dir.path()).is_err());
+    }
+
+    /// Errors proportional to each vehicle's spread: the adapted fit holds its coverage within
+    /// each group of vehicles, where one radius for all over-covers the steady ones and
+    /// under-covers the erratic ones.
+    #[test]
+    fn the_adapted_radius_follows_the_spread() {
+        let mut errors = Vec::new();
+        let mut spreads = Vec::new();
+        for i in 0..2000 {
+            let u = if i % 2 == 0 { 0.01f32 } else { 0.04 };
+            let z = (i / 2) as f32 / 1000.0;
+            errors.push(std::array::from_fn(|k| u * z * (k + 1) as f32));
+            spreads.push(Some(u));
+        }
+        // Samples served before their first correction do not enter the fit.
+        errors.push([100.0; T_F]);
+        spreads.push(None);
+        let mut c = Calibration::from_errors(&errors).expect("samples");
+        assert!(c.fit_adapted(&errors, &spreads));
+        let a = c.adapted.as_ref().expect("fitted");
+        assert_eq!(a.samples, 2000);
+        let mut sigma = [0.0f32; T_F];
+        for u in [0.01f32, 0.04] {
+            c.sigma_into(Some(u), &mut sigma);
+            let mut group = Coverage::default();
+            for (e, s) in errors.iter().zip(&spreads) {
+                if *s == Some(u) {
+                    group.add(e, &sigma);
+                }
+            }
+            let [one, _] = group.overall();
+            assert!((one - ONE_SIGMA_COVERAGE).abs() < 0.01, "spread {u}: {one}");
+        }
+        c.sigma_into(None, &mut sigma);
+        assert_eq!(sigma.to_vec(), c.sigma_m);
+        let dir = tempfile::tempdir().expect("tempdir");
+        c.save(dir.path()).expect("saving");
+        assert_eq!(
+            Calibration::load(dir.path()).expect("loads"),
+            Some(c.clone())
+        );
+        assert!(!c.fit_adapted(&errors[..1], &[None]));
     }
 }

@@ -123,6 +123,9 @@ pub struct AdaptationScores {
     /// (what `--calibrate` fits and coverage is measured on).
     pub base_errors: Vec<[f32; T_F]>,
     pub adapted_errors: Vec<[f32; T_F]>,
+    /// Per scored window, the vehicle's filter spread the adapted prediction was served with
+    /// ([`VehicleAdaptation::spread_m`]).
+    pub adapted_spreads: Vec<Option<f32>>,
 }
 
 fn displacements(predicted: &Trajectory, truth: &Trajectory) -> [f32; T_F] {
@@ -232,6 +235,7 @@ pub fn score_adaptation(
             out.base.add(&base, &truth);
             out.base_errors.push(displacements(&base, &truth));
             out.adapted_errors.push(displacements(&adapted, &truth));
+            out.adapted_spreads.push(state.spread_m());
             if out.keep_trajectories {
                 out.trajectories.push((track.id, point.frame, adapted));
             }

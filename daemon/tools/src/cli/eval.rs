@@ -177,8 +177,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", png.display()))?;
     }
     if let (true, Some(m), Some(dir)) = (args.calibrate, model.as_mut(), &args.model) {
-        let c = Calibration::from_errors(&adaptation.base_errors)
+        let mut c = Calibration::from_errors(&adaptation.base_errors)
             .context("no samples to calibrate the model on")?;
+        let adapted =
+            args.adapt && c.fit_adapted(&adaptation.adapted_errors, &adaptation.adapted_spreads);
         c.save(dir)?;
         eprintln!(
             "calibrated {} on {} samples: sigma {:.3} m at 0.3 s, {:.3} at 1 s, {:.3} at 2 s, {:.3} at 3 s",
@@ -189,6 +191,16 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             c.sigma_m[19],
             c.sigma_m[29]
         );
+        if let (true, Some(a)) = (adapted, &c.adapted) {
+            eprintln!(
+                "  adapted: {} samples, sigma {:.2}, {:.2}, {:.2}, {:.2} x the filter spread at 0.3, 1, 2, 3 s",
+                a.samples,
+                a.sigma_per_spread[2],
+                a.sigma_per_spread[9],
+                a.sigma_per_spread[19],
+                a.sigma_per_spread[29]
+            );
+        }
         m.calibration = Some(c);
     }
     let coverage = model
@@ -286,20 +298,28 @@ pub fn adaptation_table(a: &AdaptationScores, mekf: &MekfConfig) -> String {
 /// The horizons coverage is reported at (0-based steps) and their names.
 const COVERAGE_AT: [(usize, &str); 4] = [(2, "0.3s"), (9, "1s"), (19, "2s"), (29, "3s")];
 
-/// Coverage of the calibrated radius around mode 0, trained and (with `--adapt`) adapted.
+/// Coverage of the calibrated radius around mode 0, trained and (with `--adapt`) adapted, each
+/// sample with the radius hatnd serves it (adapted: scaled by the vehicle's filter spread where
+/// the calibration has an adapted fit).
 pub fn coverage_of(
     a: &AdaptationScores,
     c: &Calibration,
     adapted: bool,
 ) -> Vec<(&'static str, Coverage)> {
-    let of = |errors: &[[f32; hatn_types::T_F]]| {
-        let mut cov = Coverage::default();
-        errors.iter().for_each(|e| cov.add(e, &c.sigma_m));
-        cov
-    };
-    let mut out = vec![("hatn", of(&a.base_errors))];
+    let mut sigma = [0.0f32; hatn_types::T_F];
+    let mut base = Coverage::default();
+    for e in &a.base_errors {
+        c.sigma_into(None, &mut sigma);
+        base.add(e, &sigma);
+    }
+    let mut out = vec![("hatn", base)];
     if adapted {
-        out.push(("hatn_adapted", of(&a.adapted_errors)));
+        let mut cov = Coverage::default();
+        for (e, u) in a.adapted_errors.iter().zip(&a.adapted_spreads) {
+            c.sigma_into(*u, &mut sigma);
+            cov.add(e, &sigma);
+        }
+        out.push(("hatn_adapted", cov));
     }
     out
 }
@@ -310,7 +330,10 @@ fn coverage_json(c: &[(&str, Coverage)]) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for (k, at) in COVERAGE_AT {
             let [one, two] = cov.at(k);
-            m.insert(at.into(), serde_json::json!({"1sigma": one, "2sigma": two}));
+            m.insert(
+                at.into(),
+                serde_json::json!({"1sigma": one, "2sigma": two, "mean_sigma_m": cov.mean_sigma(k)}),
+            );
         }
         let [one, two] = cov.overall();
         m.insert(
@@ -325,13 +348,13 @@ fn coverage_json(c: &[(&str, Coverage)]) -> serde_json::Value {
 
 fn coverage_table(c: &[(&str, Coverage)]) -> String {
     let mut out = String::from(
-        "\ncoverage of the served sigma (fraction of true positions within 1 sigma / 2 sigma)\n",
+        "\ncoverage of the served sigma (fraction of true positions within 1 sigma / 2 sigma; mean 1 sigma, m)\n",
     );
     out += &format!("  {:<14}", "method");
     for (_, at) in COVERAGE_AT {
         out += &format!(" {at:>13}");
     }
-    out += &format!(" {:>13}\n", "all steps");
+    out += &format!(" {:>13} {:>10}\n", "all steps", "sigma 3 s");
     for (name, cov) in c {
         out += &format!("  {name:<14}");
         for (k, _) in COVERAGE_AT {
@@ -339,7 +362,10 @@ fn coverage_table(c: &[(&str, Coverage)]) -> String {
             out += &format!("   {one:.3}/{two:.3}");
         }
         let [one, two] = cov.overall();
-        out += &format!("   {one:.3}/{two:.3}\n");
+        out += &format!(
+            "   {one:.3}/{two:.3} {:>10.3}\n",
+            cov.mean_sigma(hatn_types::T_F - 1)
+        );
     }
     out
 }

@@ -21,6 +21,9 @@ pub struct Mekf {
     s: Vec<f64>,
     /// Kᵀ = S⁻¹ H P, m × n.
     kt: Vec<f64>,
+    /// Mean of diag(H P Hᵀ) at the last correction, before it (m², the parameter part of the
+    /// variance of the corrected positions as the filter predicted them).
+    pub predicted_variance: f64,
     /// Corrections since the last reset...
     pub updates: u64,
     /// ...and since the filter was made.
@@ -50,6 +53,7 @@ impl Mekf {
             hp: vec![0.0; m * n],
             s: vec![0.0; m * m],
             kt: vec![0.0; m * n],
+            predicted_variance: 0.0,
             updates: 0,
             corrections: 0,
             resets: 0,
@@ -71,27 +75,9 @@ impl Mekf {
         for i in 0..n {
             self.p[i * n + i] = f64::from(self.cfg.p0);
         }
+        self.predicted_variance = 0.0;
         self.updates = 0;
         self.resets += 1;
-    }
-
-    /// `diag(H P Hᵀ)` for a Jacobian `h` (`m × n`) into `out` (m): the parameter part of the
-    /// predicted positions' variance.
-    pub fn output_variance(&self, h: &[f32], out: &mut [f32]) {
-        let n = self.theta.len();
-        for (r, o) in out.iter_mut().enumerate() {
-            let hr = &h[r * n..(r + 1) * n];
-            let mut acc = 0.0f64;
-            for (i, &hi) in hr.iter().enumerate() {
-                if hi == 0.0 {
-                    continue;
-                }
-                let row = &self.p[i * n..(i + 1) * n];
-                let ph: f64 = row.iter().zip(hr).map(|(p, h)| p * f64::from(*h)).sum();
-                acc += f64::from(hi) * ph;
-            }
-            *o = acc.max(0.0) as f32;
-        }
     }
 
     /// Floating-point operations of one update with `m` outputs over `n` parameters: H P,
@@ -158,6 +144,8 @@ impl Mekf {
                 s[b * m + a] = v;
             }
         }
+        let hph: f64 = (0..m).map(|a| s[a * m + a]).sum::<f64>() / m as f64;
+        self.predicted_variance = (hph - f64::from(self.cfg.sigma_r)).max(0.0);
         if cholesky(s, m).is_err() {
             self.reset();
             return Update::Reset;
