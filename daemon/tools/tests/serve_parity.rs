@@ -160,6 +160,10 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     assert_ne!(base.ade_3s, adapted.ade_3s, "adaptation changed nothing");
     let mut calibration = Calibration::from_errors(&scores.base_errors).expect("samples");
     assert!(calibration.fit_adapted(&scores.adapted_errors, &scores.adapted_spreads));
+    // Served as the spread itself, so the check below sees each vehicle's filter.
+    let adapted = calibration.adapted.as_mut().expect("fitted");
+    adapted.sigma_per_spread.fill(1.0);
+    adapted.spread_offset_m2.fill(0.0);
     let spreads: HashMap<(u32, i64), Option<f32>> = scores
         .trajectories
         .iter()
@@ -177,7 +181,7 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
     let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
     let mut flagged = 0usize;
-    let mut radii_3s = Vec::new();
+    let mut served_spreads = Vec::new();
     let mut expected = [0.0f32; T_F];
     let worst = worst_difference(&mut engine, &rec, &offline, |f, a, scored| {
         assert!(
@@ -200,13 +204,14 @@ fn the_engine_adapts_as_offline_evaluation_does() {
             );
         }
         if spread.is_some() {
-            radii_3s.push(served[T_F - 1]);
+            served_spreads.push(served[T_F - 1]);
         }
     });
-    radii_3s.sort_by(f32::total_cmp);
+    served_spreads.sort_by(f32::total_cmp);
     assert!(
-        radii_3s.len() > 20 && radii_3s[radii_3s.len() - 1] > 1.2 * radii_3s[0],
-        "adapted vehicles' radii do not follow their filters: {radii_3s:?}"
+        served_spreads.len() > 20
+            && served_spreads[served_spreads.len() - 1] > 1.2 * served_spreads[0],
+        "adapted vehicles' radii do not follow their filters: {served_spreads:?}"
     );
     let compared = offline.len();
     assert!(

@@ -32,16 +32,38 @@ pub struct Calibration {
     pub adapted: Option<AdaptedCalibration>,
 }
 
-/// The radius of a prediction from an adapted output layer: `sigma_per_spread[k]` times the
-/// vehicle's filter spread at step k, holding [`ONE_SIGMA_COVERAGE`] on validation data.
+/// The radius of a prediction from an adapted output layer: at step k,
+/// `sigma_per_spread[k] · sqrt(u² + spread_offset_m2[k])` for the vehicle's filter spread u,
+/// holding [`ONE_SIGMA_COVERAGE`] on validation data. The offset is fitted per step (the least
+/// quantile loss, see `pinball`): the spread decides where it tells the error apart, one
+/// radius for all where it does not.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AdaptedCalibration {
     /// Validation samples with a spread it was fitted on.
     pub samples: usize,
-    /// Radius per unit of spread, per future step (T_F values).
+    /// Radius per unit of offset spread, per future step (T_F values).
     pub sigma_per_spread: Vec<f32>,
+    /// Added to the squared spread (m²), per future step (T_F values).
+    pub spread_offset_m2: Vec<f32>,
 }
+
+/// The quantile (pinball) loss of the radius `radius` for the error `error` at the level
+/// [`ONE_SIGMA_COVERAGE`]: its expectation is least at the true conditional quantile, so the
+/// fit prefers the band that holds its coverage for every kind of vehicle, not the narrowest
+/// on average (which gives up on the erratic ones).
+fn pinball(error: f32, radius: f32) -> f64 {
+    let miss = f64::from(error - radius);
+    if miss > 0.0 {
+        ONE_SIGMA_COVERAGE * miss
+    } else {
+        (ONE_SIGMA_COVERAGE - 1.0) * miss
+    }
+}
+
+/// The offsets [`Calibration::fit_adapted`] tries, as multiples of the median squared spread:
+/// from the spread alone to, in effect, one radius for all.
+const OFFSET_GRID: [f32; 9] = [0.0, 0.0625, 0.25, 1.0, 4.0, 16.0, 64.0, 256.0, 1024.0];
 
 /// Smallest served radius (m): a planner divides by it.
 const MIN_SIGMA_M: f32 = 1e-3;
@@ -84,17 +106,45 @@ impl Calibration {
     /// each was served with (`None`: not corrected yet, served `sigma_m`); `false` (and
     /// nothing changed) without a sample that has a positive spread.
     pub fn fit_adapted(&mut self, errors: &[[f32; T_F]], spreads: &[Option<f32>]) -> bool {
-        let ratios: Vec<[f32; T_F]> = errors
+        let fitted: Vec<(&[f32; T_F], f32)> = errors
             .iter()
             .zip(spreads)
-            .filter_map(|(e, u)| u.filter(|u| *u > 0.0).map(|u| e.map(|v| v / u)))
+            .filter_map(|(e, u)| u.filter(|u| *u > 0.0 && u.is_finite()).map(|u| (e, u * u)))
             .collect();
-        if ratios.is_empty() {
+        if fitted.is_empty() {
             return false;
         }
+        let mut squared: Vec<f32> = fitted.iter().map(|f| f.1).collect();
+        squared.sort_by(f32::total_cmp);
+        let median = squared[squared.len() / 2];
+        let mut sigma_per_spread = vec![0.0f32; T_F];
+        let mut spread_offset_m2 = vec![0.0f32; T_F];
+        let mut best_loss = vec![f64::INFINITY; T_F];
+        let mut ratios = vec![[0.0f32; T_F]; fitted.len()];
+        let mut scales = vec![0.0f32; fitted.len()];
+        for multiple in OFFSET_GRID {
+            let offset = multiple * median;
+            for ((r, s), (e, u2)) in ratios.iter_mut().zip(&mut scales).zip(&fitted) {
+                *s = (u2 + offset).sqrt();
+                *r = e.map(|v| v / *s);
+            }
+            for (k, c) in one_sigma_quantiles(&ratios).into_iter().enumerate() {
+                let loss = fitted
+                    .iter()
+                    .zip(&scales)
+                    .map(|((e, _), s)| pinball(e[k], c * s))
+                    .sum::<f64>();
+                if loss < best_loss[k] {
+                    best_loss[k] = loss;
+                    sigma_per_spread[k] = c;
+                    spread_offset_m2[k] = offset;
+                }
+            }
+        }
         self.adapted = Some(AdaptedCalibration {
-            samples: ratios.len(),
-            sigma_per_spread: one_sigma_quantiles(&ratios),
+            samples: fitted.len(),
+            sigma_per_spread,
+            spread_offset_m2,
         });
         true
     }
@@ -104,8 +154,9 @@ impl Calibration {
     pub fn sigma_into(&self, spread: Option<f32>, out: &mut [f32]) {
         match (&self.adapted, spread) {
             (Some(a), Some(u)) => {
-                for (o, c) in out.iter_mut().zip(&a.sigma_per_spread) {
-                    *o = (c * u).max(MIN_SIGMA_M);
+                let steps = a.sigma_per_spread.iter().zip(&a.spread_offset_m2);
+                for (o, (c, w)) in out.iter_mut().zip(steps) {
+                    *o = (c * (u * u + w).sqrt()).max(MIN_SIGMA_M);
                 }
             }
             _ => {

@@ -192,13 +192,19 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             c.sigma_m[29]
         );
         if let (true, Some(a)) = (adapted, &c.adapted) {
+            let at = |k: usize| {
+                format!(
+                    "{:.2} x sqrt(u^2 + {:.4}^2)",
+                    a.sigma_per_spread[k],
+                    a.spread_offset_m2[k].sqrt()
+                )
+            };
             eprintln!(
-                "  adapted: {} samples, sigma {:.2}, {:.2}, {:.2}, {:.2} x the filter spread at 0.3, 1, 2, 3 s",
+                "  adapted ({} samples; u the filter spread, m): {} at 0.3 s, {} at 1 s, {} at 3 s",
                 a.samples,
-                a.sigma_per_spread[2],
-                a.sigma_per_spread[9],
-                a.sigma_per_spread[19],
-                a.sigma_per_spread[29]
+                at(2),
+                at(9),
+                at(29)
             );
         }
         m.calibration = Some(c);

@@ -21,9 +21,9 @@ pub struct Mekf {
     s: Vec<f64>,
     /// Kᵀ = S⁻¹ H P, m × n.
     kt: Vec<f64>,
-    /// Mean of diag(H P Hᵀ) at the last correction, before it (m², the parameter part of the
-    /// variance of the corrected positions as the filter predicted them).
-    pub predicted_variance: f64,
+    /// Mean diagonal of the innovation covariance H P Hᵀ + R at the last correction (m²): how
+    /// far the filter expected the corrected positions to fall from its prediction.
+    pub innovation_variance: f64,
     /// Corrections since the last reset...
     pub updates: u64,
     /// ...and since the filter was made.
@@ -53,7 +53,7 @@ impl Mekf {
             hp: vec![0.0; m * n],
             s: vec![0.0; m * m],
             kt: vec![0.0; m * n],
-            predicted_variance: 0.0,
+            innovation_variance: 0.0,
             updates: 0,
             corrections: 0,
             resets: 0,
@@ -75,7 +75,7 @@ impl Mekf {
         for i in 0..n {
             self.p[i * n + i] = f64::from(self.cfg.p0);
         }
-        self.predicted_variance = 0.0;
+        self.innovation_variance = 0.0;
         self.updates = 0;
         self.resets += 1;
     }
@@ -144,8 +144,7 @@ impl Mekf {
                 s[b * m + a] = v;
             }
         }
-        let hph: f64 = (0..m).map(|a| s[a * m + a]).sum::<f64>() / m as f64;
-        self.predicted_variance = (hph - f64::from(self.cfg.sigma_r)).max(0.0);
+        self.innovation_variance = (0..m).map(|a| s[a * m + a]).sum::<f64>() / m as f64;
         if cholesky(s, m).is_err() {
             self.reset();
             return Update::Reset;

@@ -67,7 +67,7 @@ pub struct MekfConfig {
 }
 
 impl Default for MekfConfig {
-    /// MEKF_MAME's p0, λ and σ_q; τ, σ_r and the horizon swept on MA 010–011 with the model
+    /// MEKF_MAME's p0 and λ; τ, σ_r, σ_q and the horizon swept on MA 010–011 with the model
     /// trained on MA 000–011 (`hatn eval --adapt`, ADE at 0.3 s and 3 s against the trained
     /// layer on the same samples):
     /// - σ_r (m²): MEKF_MAME's 1 barely moves θ on millimetre errors; 1e-2 … 1e-5 cut the
@@ -78,12 +78,18 @@ impl Default for MekfConfig {
     ///   (+216 % at τ = 3, σ_r 1e-5); at the current ones no setting swept diverged.
     /// - horizon: over all 30 steps the adapted residual acts as an acceleration and ADE at 3 s
     ///   rises 2–7 %; adapting the first 3 steps keeps the 0.3 s gain and leaves 3 s unchanged.
+    /// - σ_q (swept again for the model trained with the near-horizon weight): without process
+    ///   noise P collapses along the directions a vehicle's errors excite and the filter stops
+    ///   following it; 1e-5 keeps it responsive (−18.1 % at 0.3 s against −14.2 % with 0;
+    ///   3e-6 −17.7 %, 3e-5 −16.2 %, 1e-4 −11.1 %). Forgetting does the same (λ 0.98 −17.7 %,
+    ///   λ 0.95 resets), as do p0 1e-3 or λ 0.99 beside σ_q (−18.5 %): a flat optimum; p0 and
+    ///   λ keep MEKF_MAME's values.
     fn default() -> Self {
         Self {
             p0: 1e-2,
             lambda: 1.0 - 1e-6,
             sigma_r: 1e-5,
-            sigma_q: 0.0,
+            sigma_q: 1e-5,
             tau: 2,
             horizon: 3,
             relinearize: true,

@@ -52,14 +52,7 @@ pub struct VehicleAdaptation {
     error: [f32; 2 * MAX_TAU],
     /// The corrected prediction's first τ positions (relative Frenet, interleaved).
     positions: [f32; 2 * MAX_TAU],
-    /// The vehicle's measurement noise as its innovations show it (m² per output; `None`
-    /// before the first correction since the last reset): see [`VehicleAdaptation::spread_m`].
-    noise_variance: Option<f64>,
 }
-
-/// Weight of the newest correction in [`VehicleAdaptation::spread_m`]'s noise estimate: about
-/// the last ten corrections (one second) count.
-pub const NOISE_MEMORY: f64 = 0.1;
 
 impl VehicleAdaptation {
     pub fn new(base: &[f32], cfg: MekfConfig) -> Self {
@@ -80,7 +73,6 @@ impl VehicleAdaptation {
             observed: vec![None; tau],
             error: [0.0; 2 * MAX_TAU],
             positions: [0.0; 2 * MAX_TAU],
-            noise_variance: None,
         }
         .emptied()
     }
@@ -116,7 +108,6 @@ impl VehicleAdaptation {
     pub fn reset(&mut self) {
         self.filter.reset();
         self.clear_memory();
-        self.noise_variance = None;
     }
 
     /// The parameters to predict with now.
@@ -129,17 +120,16 @@ impl VehicleAdaptation {
         self.filter.updates > 0
     }
 
-    /// The spread (m) of this vehicle's next corrected positions as the filter predicts it:
-    /// the square root of the mean diagonal of its innovation covariance H P Hᵀ + R, with R
-    /// the vehicle's own measurement noise estimated from its innovations (Sage–Husa:
-    /// R ← (1 − β) R + β (e eᵀ − H P Hᵀ), kept non-negative, β = [`NOISE_MEMORY`]) rather
-    /// than the fixed σ_r the filter's gain is tuned with. A steady driver's spread falls as P
-    /// does; an erratic one's stays up. What the served `sigma` scales with
-    /// ([`crate::learned::calibration::Calibration::sigma_into`]). `None` before the first
-    /// correction (the prediction is then the trained layer's).
+    /// The spread (m) the filter expects of this vehicle's corrected positions around its
+    /// prediction: the square root of the mean diagonal of its innovation covariance
+    /// H P Hᵀ + R at the last correction. It shrinks as the filter learns the vehicle (P
+    /// falls along the directions its errors excite) and depends on the decoder's state
+    /// through H. What the served `sigma` scales with
+    /// ([`crate::learned::calibration::Calibration::sigma_into`]); `None` before the first
+    /// correction since the last reset (the prediction is then the trained layer's).
     pub fn spread_m(&self) -> Option<f32> {
-        let noise = self.noise_variance?;
-        Some((self.filter.predicted_variance + noise).max(0.0).sqrt() as f32)
+        self.adapted()
+            .then(|| self.filter.innovation_variance.max(0.0).sqrt() as f32)
     }
 
     /// The position observed at `frame`: when the prediction made τ frames ago and every
@@ -205,18 +195,6 @@ impl VehicleAdaptation {
         let update = self.filter.update(h, &self.error[..m]);
         if update == Update::Reset {
             self.clear_memory();
-            self.noise_variance = None;
-        } else {
-            let innovation = self.error[..m]
-                .iter()
-                .map(|e| f64::from(*e).powi(2))
-                .sum::<f64>()
-                / m as f64;
-            let sample = (innovation - self.filter.predicted_variance).max(0.0);
-            self.noise_variance = Some(match self.noise_variance {
-                Some(r) => (1.0 - NOISE_MEMORY) * r + NOISE_MEMORY * sample,
-                None => sample,
-            });
         }
         Some(Correction {
             frame: from,
@@ -350,11 +328,11 @@ mod tests {
         assert_eq!(step(&mut a, 100), None);
     }
 
-    /// The served spread follows the vehicle: none before its first correction, small for a
-    /// vehicle that drives as predicted, larger for one whose steps jitter around it, none
-    /// again after a reset.
+    /// The served spread is the filter's: none before a vehicle's first correction, wide
+    /// while the filter has seen little of it, narrowing as P learns it but never below the
+    /// measurement noise R, none again after a reset.
     #[test]
-    fn the_spread_follows_the_innovations() {
+    fn the_spread_narrows_as_the_filter_learns_the_vehicle() {
         use crate::data::test_map::{osm, v};
         use crate::map::Map;
         let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
@@ -376,37 +354,34 @@ mod tests {
         }
         let jacobian = layer_jacobian(&[0.5; 4]);
         let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
-        // Drives 1 m per frame, as predicted, plus `jitter` metres alternating in sign.
-        let mut drive = |jitter: f64| {
-            let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
-            let mut spreads = Vec::new();
-            for frame in 0..40i64 {
-                let pos = v(10.0 + frame as f64 + jitter * (frame % 2) as f64, 0.0);
-                a.observe(&map, &edn, &mut scratch, frame, pos);
-                spreads.push(a.spread_m());
-                let now = line.project(pos);
-                a.record(
-                    frame,
-                    0,
-                    now,
-                    &inc,
-                    Some(&jacobian),
-                    &[0.0; 4],
-                    [1.0, 0.0],
-                    30.0,
-                );
-            }
-            (a, spreads)
-        };
-        let (mut steady, steady_spreads) = drive(0.0);
-        let (_, jittery_spreads) = drive(0.05);
-        assert_eq!(steady_spreads[..2], [None, None]);
-        let last = |s: &[Option<f32>]| s.last().copied().flatten().expect("corrected");
-        let (calm, rough) = (last(&steady_spreads), last(&jittery_spreads));
-        assert!(calm.is_finite() && rough.is_finite());
-        assert!(rough > 2.0 * calm, "jittery {rough} m, steady {calm} m");
-        assert!(rough > 0.01, "the jitter (5 cm) does not show: {rough} m");
-        steady.reset();
-        assert_eq!(steady.spread_m(), None);
+        let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
+        let mut spreads = Vec::new();
+        for frame in 0..40i64 {
+            let pos = v(10.0 + 1.02 * frame as f64, 0.0);
+            a.observe(&map, &edn, &mut scratch, frame, pos);
+            spreads.push(a.spread_m());
+            let now = line.project(pos);
+            a.record(
+                frame,
+                0,
+                now,
+                &inc,
+                Some(&jacobian),
+                &[0.0; 4],
+                [1.0, 0.0],
+                30.0,
+            );
+        }
+        assert_eq!(spreads[..2], [None, None]);
+        let spreads: Vec<f32> = spreads[2..].iter().map(|s| s.expect("corrected")).collect();
+        let (first, last) = (spreads[0], spreads[spreads.len() - 1]);
+        assert!(
+            spreads.windows(2).all(|w| w[1] <= w[0] * 1.0001),
+            "the spread widened on a vehicle driving steadily: {spreads:?}"
+        );
+        assert!(first > 3.0 * last, "spread {first} m, then {last} m");
+        assert!(last >= cfg.sigma_r.sqrt() * 0.999, "below R: {last} m");
+        a.reset();
+        assert_eq!(a.spread_m(), None);
     }
 }
