@@ -262,49 +262,80 @@ mod tests {
     use crate::learned::adapt::test_support::layer_jacobian;
     use hatn_types::T_F;
 
-    /// Perception that pauses, repeats and jumps: a correction needs the prediction made τ
-    /// frames before and every frame since; a gap only skips corrections, a repeated or earlier
-    /// frame forgets the memory rather than mixing steps.
-    #[test]
-    fn corrections_follow_the_perception_clock() {
-        use crate::data::test_map::{osm, v};
-        use crate::map::Map;
-        let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
-            .expect("a straight road");
-        let line = &map.path(0).line;
-        let dense = 4;
-        let n = 2 * dense + 2;
-        let cfg = MekfConfig {
-            tau: 2,
-            horizon: 3,
-            ..MekfConfig::default()
-        };
-        let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
-        // Unused by this filter (it does not relinearise), but `observe` takes them.
-        let (edn, _) = crate::learned::net::random_edn(4, dense, 1);
-        let mut scratch = crate::learned::net::Scratch::default();
-        // Predicts 1 m per frame along the road; the vehicle drives 1.02 m per frame.
-        let mut inc = [0.0f32; 2 * T_F];
-        for k in 0..T_F {
-            inc[2 * k] = 1.0;
+    /// A straight road and a filter (τ = 2, over a 4-wide output layer, linearised at the
+    /// prediction) whose vehicle is predicted 1 m per frame along it.
+    struct Road {
+        map: Map,
+        edn: Edn,
+        scratch: Scratch,
+        increments: Increments,
+        jacobian: Vec<f32>,
+    }
+
+    impl Road {
+        fn config() -> MekfConfig {
+            MekfConfig {
+                tau: 2,
+                horizon: 3,
+                relinearize: false,
+                ..MekfConfig::default()
+            }
         }
-        let jacobian = layer_jacobian(&[0.5; 4]);
-        let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
-        let pos = |frame: i64| v(10.0 + 1.02 * frame as f64, 0.0);
-        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
-            let c = a.observe(&map, &edn, &mut scratch, frame, pos(frame));
-            let now = line.project(pos(frame));
+
+        fn new() -> Self {
+            use crate::data::test_map::{osm, v};
+            let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
+                .expect("a straight road");
+            // Unused by this filter (it does not relinearise), but `observe` takes them.
+            let (edn, _) = crate::learned::net::random_edn(4, 4, 1);
+            let mut increments = [0.0f32; 2 * T_F];
+            for k in 0..T_F {
+                increments[2 * k] = 1.0;
+            }
+            let jacobian = layer_jacobian(&[0.5; 4]);
+            let jacobian = jacobian.iter().chain(&jacobian).copied().collect();
+            Self {
+                map,
+                edn,
+                scratch: Scratch::default(),
+                increments,
+                jacobian,
+            }
+        }
+
+        fn vehicle(&self) -> VehicleAdaptation {
+            VehicleAdaptation::new(&[0.1; 2 * 4 + 2], Self::config())
+        }
+
+        /// The vehicle seen at `pos` at `frame`, then predicted from there: the frame of the
+        /// prediction that observation corrected, if any.
+        fn step(&mut self, a: &mut VehicleAdaptation, frame: i64, pos: DVec2) -> Option<i64> {
+            let c = a.observe(&self.map, &self.edn, &mut self.scratch, frame, pos);
+            let now = self.map.path(0).line.project(pos);
             a.record(
                 frame,
                 0,
                 now,
-                &inc,
-                Some(&jacobian),
+                &self.increments,
+                Some(&self.jacobian),
                 &[0.0; 4],
                 [1.0, 0.0],
                 30.0,
             );
             c.map(|c| c.frame)
+        }
+    }
+
+    /// Perception that pauses, repeats and jumps: a correction needs the prediction made τ
+    /// frames before and every frame since; a gap only skips corrections, a repeated or earlier
+    /// frame forgets the memory rather than mixing steps.
+    #[test]
+    fn corrections_follow_the_perception_clock() {
+        let mut road = Road::new();
+        let mut a = road.vehicle();
+        // The vehicle drives 1.02 m per frame.
+        let mut step = |a: &mut VehicleAdaptation, frame: i64| {
+            road.step(a, frame, glam::dvec2(10.0 + 1.02 * frame as f64, 0.0))
         };
         assert_eq!(step(&mut a, 0), None);
         assert_eq!(step(&mut a, 1), None);
@@ -333,44 +364,12 @@ mod tests {
     /// measurement noise R, none again after a reset.
     #[test]
     fn the_spread_narrows_as_the_filter_learns_the_vehicle() {
-        use crate::data::test_map::{osm, v};
-        use crate::map::Map;
-        let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
-            .expect("a straight road");
-        let line = &map.path(0).line;
-        let dense = 4;
-        let n = 2 * dense + 2;
-        let cfg = MekfConfig {
-            tau: 2,
-            horizon: 3,
-            relinearize: false,
-            ..MekfConfig::default()
-        };
-        let (edn, _) = crate::learned::net::random_edn(4, dense, 1);
-        let mut scratch = crate::learned::net::Scratch::default();
-        let mut inc = [0.0f32; 2 * T_F];
-        for k in 0..T_F {
-            inc[2 * k] = 1.0;
-        }
-        let jacobian = layer_jacobian(&[0.5; 4]);
-        let jacobian: Vec<f32> = jacobian.iter().chain(&jacobian).copied().collect();
-        let mut a = VehicleAdaptation::new(&vec![0.1; n], cfg);
+        let mut road = Road::new();
+        let mut a = road.vehicle();
         let mut spreads = Vec::new();
         for frame in 0..40i64 {
-            let pos = v(10.0 + 1.02 * frame as f64, 0.0);
-            a.observe(&map, &edn, &mut scratch, frame, pos);
+            road.step(&mut a, frame, glam::dvec2(10.0 + 1.02 * frame as f64, 0.0));
             spreads.push(a.spread_m());
-            let now = line.project(pos);
-            a.record(
-                frame,
-                0,
-                now,
-                &inc,
-                Some(&jacobian),
-                &[0.0; 4],
-                [1.0, 0.0],
-                30.0,
-            );
         }
         assert_eq!(spreads[..2], [None, None]);
         let spreads: Vec<f32> = spreads[2..].iter().map(|s| s.expect("corrected")).collect();
@@ -380,7 +379,10 @@ mod tests {
             "the spread widened on a vehicle driving steadily: {spreads:?}"
         );
         assert!(first > 3.0 * last, "spread {first} m, then {last} m");
-        assert!(last >= cfg.sigma_r.sqrt() * 0.999, "below R: {last} m");
+        assert!(
+            last >= Road::config().sigma_r.sqrt() * 0.999,
+            "below R: {last} m"
+        );
         a.reset();
         assert_eq!(a.spread_m(), None);
     }
