@@ -3,10 +3,10 @@
 //! weights by `hatn eval --model DIR --calibrate` and served by hatnd as each mode's `sigma`.
 //! `2 sigma` is the band planners use as "2σ"; `hatn eval` reports how often each holds.
 //!
-//! With online adaptation the radius of a vehicle whose filter has corrected it is instead a
-//! per-step multiple of that filter's spread ([`crate::learned::adapt::VehicleAdaptation::spread_m`]),
-//! fitted the same way (`hatn eval --calibrate --adapt`), so it widens for a vehicle the model
-//! keeps missing and narrows for one it follows.
+//! With online adaptation the radius of a vehicle whose filter has corrected it instead grows
+//! with that filter's spread ([`crate::learned::adapt::VehicleAdaptation::spread_m`]; wide
+//! while it has seen little of the vehicle, narrowing as it learns it), fitted on validation
+//! data too (`hatn eval --calibrate --adapt`, [`AdaptedCalibration`]).
 
 use std::path::Path;
 
