@@ -312,20 +312,25 @@ pub fn coverage_of(
     c: &Calibration,
     adapted: bool,
 ) -> Vec<(&'static str, Coverage)> {
-    let mut sigma = [0.0f32; hatn_types::T_F];
-    let mut base = Coverage::default();
-    for e in &a.base_errors {
-        c.sigma_into(None, &mut sigma);
-        base.add(e, &sigma);
-    }
-    let mut out = vec![("hatn", base)];
-    if adapted {
+    // `spreads`: each sample's filter spread (`None` for the trained layer).
+    let cover = |errors: &[[f32; hatn_types::T_F]], spreads: Option<&[Option<f32>]>| {
         let mut cov = Coverage::default();
-        for (e, u) in a.adapted_errors.iter().zip(&a.adapted_spreads) {
-            c.sigma_into(*u, &mut sigma);
+        let mut sigma = [0.0f32; hatn_types::T_F];
+        for (i, e) in errors.iter().enumerate() {
+            c.sigma_into(
+                spreads.and_then(|s| s.get(i).copied().flatten()),
+                &mut sigma,
+            );
             cov.add(e, &sigma);
         }
-        out.push(("hatn_adapted", cov));
+        cov
+    };
+    let mut out = vec![("hatn", cover(&a.base_errors, None))];
+    if adapted {
+        out.push((
+            "hatn_adapted",
+            cover(&a.adapted_errors, Some(&a.adapted_spreads)),
+        ));
     }
     out
 }
