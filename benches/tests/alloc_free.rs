@@ -363,6 +363,9 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
         threads: Some(2),
         // Dead-node cleanup is housekeeping every few seconds, not part of a tick.
         cleanup_every_s: Some(3600.0),
+        // So is the idle heartbeat, which a round trip on a loaded machine can outlast at its
+        // default 100 ms; at 1 s the client still connects quickly (it waits for a beat).
+        heartbeat_ms: Some(1_000),
         ..hatnd::Settings::default()
     };
     let loaded = hatnd::load(hatnd::ServiceConfig::resolve(settings).unwrap()).unwrap();
@@ -397,24 +400,47 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
             }
         }
     };
+    // hatnd sends the heartbeat answering a snapshot just after its frame, so a client that
+    // has its frame may not have that heartbeat yet: the count waits for it at both ends of
+    // the window, and its sequence numbers say how many heartbeats fell inside (two loaded
+    // runs in four counted 201 otherwise).
+    let settle = |client: &mut Client, k: u64| -> u64 {
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            client.daemon_alive();
+            if let Some(h) = client.last_heartbeat().filter(|h| h.last_source_seq >= k) {
+                return h.seq;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no heartbeat after snapshot {k}"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    };
     for k in 1..=100 {
         round(k, &mut client, &mut s);
     }
+    let first_beat = settle(&mut client, 100);
     let client_before = HERE.with(|c| c.get());
+    let mut last_beat = first_beat;
     let n = allocations_during(|| {
         for k in 101..=300 {
             round(k, &mut client, &mut s);
         }
+        last_beat = settle(&mut client, 300);
     });
+    let beats = (last_beat - first_beat) as usize;
     let on_client = HERE.with(|c| c.get()) - client_before;
     stop.store(true, Ordering::Relaxed);
     daemon.join().unwrap();
     drop(client);
     let _ = std::fs::remove_dir_all(&dir);
-    // Three loans per round trip (see above), one of them the client's.
+    // One loan per frame and per heartbeat in hatnd, one per snapshot in the client.
+    assert!(beats >= 200, "{beats} heartbeats for 200 frames");
     assert!(
-        n <= 3 * 200 && on_client <= 200,
-        "{n} allocations in 200 round trips through the service loop, {on_client} on the \
-         client's thread: more than iceoryx2's one per loaned sample"
+        n <= 200 + beats + 200 && on_client <= 200,
+        "{n} allocations in 200 round trips through the service loop ({beats} heartbeats), \
+         {on_client} on the client's thread: more than iceoryx2's one per loaned sample"
     );
 }
