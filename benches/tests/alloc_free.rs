@@ -338,13 +338,31 @@ fn learned_ticks_allocate_nothing_after_warm_up() {
 
 /// hatnd's whole service loop (receive, tick, publish the frame and the heartbeat, wait),
 /// with a client publishing snapshots and waiting for every frame in the same process:
-/// after warm-up, neither side allocates anything of its own. path_cv on the simulated
-/// intersection, two threads. iceoryx2 0.10 itself allocates one small shared state per loaned
+/// after warm-up, neither side allocates anything of its own. The simulated intersection,
+/// two threads. iceoryx2 0.10 itself allocates one small shared state per loaned
 /// sample (`Publisher::loan_uninit` -> `ChunkMutSharedState::new` -> `Rc::new`), so a round
 /// trip costs exactly its three loans: the frame and the heartbeat in hatnd, the snapshot in
 /// the client; anything more is hatn's.
 #[test]
 fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
+    service_loop_allocates_nothing_after_warm_up(None, 64, 100);
+}
+
+/// The same with the built-in model and online adaptation (`hatnd --model --adapt`), fewer
+/// vehicles for a debug build and a warm-up as long as the engine's own learned test.
+#[test]
+fn the_service_loop_with_the_model_allocates_nothing_after_warm_up() {
+    let model = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tools/models/sim-intersection");
+    service_loop_allocates_nothing_after_warm_up(Some(model), 24, 120);
+}
+
+/// `vehicles` vehicles per snapshot, `warm_up` round trips, then 200 counted.
+fn service_loop_allocates_nothing_after_warm_up(
+    model: Option<std::path::PathBuf>,
+    vehicles: usize,
+    warm_up: u64,
+) {
     use hatn::cli::bench::traffic::Traffic;
     use hatn_client::{Client, ClientConfig};
     use std::sync::Arc;
@@ -354,9 +372,15 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
     let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let traffic = Traffic::simulated().unwrap();
-    let dir = std::env::temp_dir().join(format!("hatn-alloc-free-{}", std::process::id()));
+    let run = format!(
+        "hatn-alloc-free-{}-{}",
+        std::process::id(),
+        if model.is_some() { "model" } else { "path-cv" }
+    );
+    let dir = std::env::temp_dir().join(&run);
     let map = traffic.map_file(&dir).unwrap();
-    let prefix = format!("hatn-alloc-free-{}", std::process::id());
+    let prefix = run;
+    let adapt = model.is_some().then_some(true);
     let settings = hatnd::Settings {
         prefix: Some(prefix.clone()),
         map: Some(map),
@@ -366,6 +390,8 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
         // So is the idle heartbeat, which a round trip on a loaded machine can outlast at its
         // default 100 ms; at 1 s the client still connects quickly (it waits for a beat).
         heartbeat_ms: Some(1_000),
+        model,
+        adapt,
         ..hatnd::Settings::default()
     };
     let loaded = hatnd::load(hatnd::ServiceConfig::resolve(settings).unwrap()).unwrap();
@@ -387,12 +413,12 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
     .unwrap();
     let mut s = parallel_lanes(1, 0);
     let round = |k: u64, client: &mut Client, s: &mut PerceptionSnapshot| {
-        assert_eq!(fill_from_tracks(s, k, 64, &traffic.tracks), 64);
+        assert_eq!(fill_from_tracks(s, k, vehicles, &traffic.tracks), vehicles);
         client.publish(s).unwrap();
         loop {
             match client.wait_next(Duration::from_secs(10)).unwrap() {
                 Some(f) if f.source_seq == k => {
-                    assert_eq!(f.len, 64);
+                    assert_eq!(f.len as usize, vehicles);
                     break;
                 }
                 Some(_) => continue,
@@ -418,20 +444,49 @@ fn the_service_loop_and_the_client_allocate_nothing_after_warm_up() {
             std::thread::sleep(Duration::from_millis(1));
         }
     };
-    for k in 1..=100 {
+    for k in 1..=warm_up {
         round(k, &mut client, &mut s);
     }
-    let first_beat = settle(&mut client, 100);
+    let first_beat = settle(&mut client, warm_up);
     let client_before = HERE.with(|c| c.get());
     let mut last_beat = first_beat;
     let n = allocations_during(|| {
-        for k in 101..=300 {
+        for k in warm_up + 1..=warm_up + 200 {
             round(k, &mut client, &mut s);
         }
-        last_beat = settle(&mut client, 300);
+        last_beat = settle(&mut client, warm_up + 200);
     });
     let beats = (last_beat - first_beat) as usize;
     let on_client = HERE.with(|c| c.get()) - client_before;
+    // What was served: the model (adapted) for most vehicles when it is loaded.
+    let k = warm_up + 201;
+    assert_eq!(
+        fill_from_tracks(&mut s, k, vehicles, &traffic.tracks),
+        vehicles
+    );
+    client.publish(&s).unwrap();
+    let (mut modelled, mut adapted) = (0, 0);
+    while let Some(f) = client.wait_next(Duration::from_secs(10)).unwrap() {
+        if f.source_seq == k {
+            modelled = f
+                .agents()
+                .iter()
+                .filter(|a| a.status & status::MODEL != 0)
+                .count();
+            adapted = f
+                .agents()
+                .iter()
+                .filter(|a| a.status & status::ADAPTED != 0)
+                .count();
+            break;
+        }
+    }
+    if adapt.is_some() {
+        assert!(
+            modelled * 2 > vehicles && adapted * 2 > modelled,
+            "{modelled} of {vehicles} served by the model, {adapted} adapted"
+        );
+    }
     stop.store(true, Ordering::Relaxed);
     daemon.join().unwrap();
     drop(client);

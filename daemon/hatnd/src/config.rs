@@ -46,7 +46,7 @@ pub struct Settings {
     /// MEKF measurement noise R = σ_r · I, m² [default: 0.00001]
     #[arg(long)]
     pub mekf_sigma_r: Option<f32>,
-    /// MEKF process noise Q = σ_q · I [default: 0]
+    /// MEKF process noise Q = σ_q · I [default: 0.00001]
     #[arg(long)]
     pub mekf_sigma_q: Option<f32>,
     /// Steps τ of each MEKF correction, 1 to 10 [default: 2]
