@@ -1,7 +1,8 @@
 //! Where does ridge_path lose against ridge? A diagnostic of the reference-path geometry on
-//! real recordings (issue 9): per-path errors, error by step, the Frenet round trip along
-//! the tracks, the jitter that the path geometry adds to (s, d) along smooth tracks, and the
-//! worst samples.
+//! real recordings (issue 9): per-path errors, error by step, the error along and across the
+//! direction of travel, a ridge along each track's own driven line (the oracle path), the
+//! Frenet round trip along the tracks, the jitter that the path geometry adds to (s, d) along
+//! smooth tracks, and the worst samples.
 //!
 //! cargo run --release -p hatn-core --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
 
@@ -33,9 +34,11 @@ fn main() -> anyhow::Result<()> {
         None => (rest, None),
     };
     let eval: Vec<PathBuf> = eval.iter().map(PathBuf::from).collect();
-    let emap = eval_map.as_ref().unwrap_or(&map);
     let opts = ReadOptions::default();
-    let models = fit_ridge(&map, &read_recordings(&fit, &opts)?, 1)?;
+    let fit_recs = read_recordings(&fit, &opts)?;
+    let emap = eval_map.as_ref().unwrap_or(&map);
+    let models = fit_ridge(&map, &fit_recs, 1)?;
+    let oracle = fit_oracle(&fit_recs)?;
     let recs = read_recordings(&eval, &opts)?;
 
     let mut max_k = 0.0f64;
@@ -102,6 +105,10 @@ fn main() -> anyhow::Result<()> {
     let (mut j_cart, mut j_fren, mut j_n) = (0.0f64, 0.0f64, 0usize);
     let mut d_abs_max = 0.0f64;
     let mut cv1 = [(0usize, 0.0f64, 0.0f64); 5];
+    // Error along and across the true future's direction of travel: [plain, path] x [along, across].
+    let mut split_ade = [[0.0f64; 2]; 2];
+    let mut split_fde = [[0.0f64; 2]; 2];
+    let (mut oracle_ade, mut oracle_fde) = (0.0f64, 0.0f64);
     for rec in &recs {
         let assigned = assign_recording(emap, rec);
         for (ti, a) in assigned.iter().enumerate() {
@@ -198,12 +205,35 @@ fn main() -> anyhow::Result<()> {
             let mut a = 0.0;
             let mut b = 0.0;
             for k in 0..30 {
+                let prev = if k == 0 {
+                    track.points[w.current].pos
+                } else {
+                    truth[k - 1]
+                };
+                let next = if k == 29 { truth[k] } else { truth[k + 1] };
+                let dir = (next - prev).normalize_or_zero();
+                if dir != DVec2::ZERO {
+                    for (m, pred) in [&pp, &pf].into_iter().enumerate() {
+                        let e = pred[k] - truth[k];
+                        let (al, ac) = (e.dot(dir).abs(), e.perp_dot(dir).abs());
+                        split_ade[m][0] += al / 30.0;
+                        split_ade[m][1] += ac / 30.0;
+                        if k == 29 {
+                            split_fde[m][0] += al;
+                            split_fde[m][1] += ac;
+                        }
+                    }
+                }
                 let ea = pp[k].distance(truth[k]);
                 let eb = pf[k].distance(truth[k]);
                 by_step_plain[k] += ea;
                 by_step_path[k] += eb;
                 a += ea / 30.0;
                 b += eb / 30.0;
+            }
+            if let Some(po) = predict_oracle(&oracle, track, w.current) {
+                oracle_ade += (0..30).map(|k| po[k].distance(truth[k])).sum::<f64>() / 30.0;
+                oracle_fde += po[29].distance(truth[29]);
             }
             n += 1;
             let e = per_path.entry(route.path).or_default();
@@ -258,6 +288,26 @@ fn main() -> anyhow::Result<()> {
         );
     }
     println!();
+    println!(
+        "ADE ridge {:.4} ridge_path {:.4} ({:+.1} %)",
+        by_step_plain.iter().sum::<f64>() / 30.0 / n as f64,
+        by_step_path.iter().sum::<f64>() / 30.0 / n as f64,
+        100.0 * (by_step_path.iter().sum::<f64>() / by_step_plain.iter().sum::<f64>() - 1.0)
+    );
+    for (m, name) in ["ridge", "ridge_path"].iter().enumerate() {
+        println!(
+            "{name}: mean |error| along / across travel: ADE {:.3} / {:.3}, FDE {:.3} / {:.3}",
+            split_ade[m][0] / n as f64,
+            split_ade[m][1] / n as f64,
+            split_fde[m][0] / n as f64,
+            split_fde[m][1] / n as f64
+        );
+    }
+    println!(
+        "oracle (ridge on arc length along the track's own driven line): ADE {:.3} FDE {:.3}",
+        oracle_ade / n as f64,
+        oracle_fde / n as f64
+    );
     println!("per path (n, ridge ADE, ridge_path ADE, excess*n):");
     let mut pp: Vec<_> = per_path.into_iter().collect();
     pp.sort_by(|a, b| {
@@ -282,4 +332,80 @@ fn main() -> anyhow::Result<()> {
     }
     let _ = DVec2::ZERO;
     Ok(())
+}
+
+/// Cumulative arc length of a track's observed positions.
+fn own_arc(track: &hatn_core::data::Track) -> Vec<f64> {
+    let mut s = vec![0.0; track.points.len()];
+    for i in 1..s.len() {
+        s[i] = s[i - 1] + track.points[i].pos.distance(track.points[i - 1].pos);
+    }
+    s
+}
+
+fn oracle_xy(
+    track: &hatn_core::data::Track,
+    arc: &[f64],
+    current: usize,
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    let first = (current + 1).checked_sub(10)?;
+    if current + 30 >= track.points.len() {
+        return None;
+    }
+    let x = (first..current).map(|i| arc[i + 1] - arc[i]).collect();
+    let y = (current..current + 30)
+        .map(|i| arc[i + 1] - arc[i])
+        .collect();
+    Some((x, y))
+}
+
+fn cumulative_1d(a: &[f64], b: &[f64]) -> f64 {
+    let (mut ea, mut eb, mut sum) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        ea += x;
+        eb += y;
+        sum += (ea - eb).abs();
+    }
+    sum / a.len().max(1) as f64
+}
+
+fn fit_oracle(
+    recs: &[hatn_core::data::Recording],
+) -> anyhow::Result<hatn_core::baselines::ridge::LinearModel> {
+    let mut trainer = hatn_core::baselines::ridge::RidgeTrainer::new(9, 30, cumulative_1d);
+    let n_val = recs.len().div_ceil(5);
+    for (r, rec) in recs.iter().enumerate() {
+        let arcs: Vec<Vec<f64>> = rec.tracks.iter().map(own_arc).collect();
+        for w in windows(rec, 1) {
+            if let Some((x, y)) = oracle_xy(&rec.tracks[w.track], &arcs[w.track], w.current) {
+                trainer.add(&x, &y, r >= recs.len() - n_val);
+            }
+        }
+    }
+    Ok(trainer
+        .finish()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?
+        .model)
+}
+
+fn predict_oracle(
+    model: &hatn_core::baselines::ridge::LinearModel,
+    track: &hatn_core::data::Track,
+    current: usize,
+) -> Option<Vec<DVec2>> {
+    let arc = own_arc(track);
+    let (x, _) = oracle_xy(track, &arc, current)?;
+    let y = model.predict(&x);
+    let mut s = arc[current];
+    Some(
+        y.iter()
+            .map(|ds| {
+                s += ds;
+                // The point of the observed track at arc length s (clamped to its end).
+                let i = arc.partition_point(|&a| a <= s).clamp(1, arc.len() - 1);
+                let t = ((s - arc[i - 1]) / (arc[i] - arc[i - 1]).max(1e-9)).clamp(0.0, 1.0);
+                track.points[i - 1].pos.lerp(track.points[i].pos, t)
+            })
+            .collect(),
+    )
 }

@@ -72,11 +72,19 @@ fn generated_maps_load_with_the_project_loader() {
                         .eq(ids.iter().copied())
                 })
                 .unwrap_or_else(|| panic!("{kind:?}: no loader path for {}", route.label));
-            // Smoothing cuts corners (see below), which shortens a path by about as much per
-            // tight turn as it moves the line; a route through the roundabout has two.
+            // Smoothing cuts corners (see below): moving a line inwards by up to `smoothing`
+            // shortens it by at most that times the angle it turns through (a route round the
+            // roundabout to its third exit turns by more than 2 pi in all).
             let smoothing = path.max_offset_from_centreline_m;
+            let mut turned = 0.0;
+            let mut s = 0.0;
+            while s + 0.5 < route.length {
+                let turn = route.line.heading_at(s + 0.5) - route.line.heading_at(s);
+                turned += hatn_core::frenet::wrap_angle(turn).abs();
+                s += 0.5;
+            }
             assert!(
-                (path.length() - route.length).abs() < 1.5 + 2.0 * smoothing,
+                (path.length() - route.length).abs() < 1.5 + turned * smoothing,
                 "{}: {} vs {} (smoothed by up to {smoothing})",
                 route.label,
                 path.length(),
@@ -90,8 +98,8 @@ fn generated_maps_load_with_the_project_loader() {
                 path.stop_line_s[0],
                 route.hold_s
             );
-            // The loader smooths reference paths (issue 9, 40 m cutoff), which cuts the
-            // simulated junction's tight turns by up to 1.3 m (the simulator's drivers follow
+            // The loader smooths reference paths (issue 9: 60 m cutoff, within 2.5 m), which
+            // cuts the simulated junction's tight turns by up to 2.5 m (the simulator's drivers follow
             // the unsmoothed lanes). It reports by how much; beyond that, the loader's path
             // must be the simulator's lane within the old 0.25 m.
             let mut s = 0.0;

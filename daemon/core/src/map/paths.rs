@@ -146,11 +146,19 @@ pub const EXTEND_AFTER_M: f64 = 80.0;
 /// as the bound nodes it came from, and the extension carries a heading error far).
 const END_HEADING_M: f64 = 10.0;
 /// Wiggles of this wavelength (metres) keep half their amplitude, shorter ones less. Chosen
-/// with ridge_path against ridge on MA 008-011 fitted on 000-007 (issue 9; ADE 3 s 0.617,
-/// 0.584, 0.568 at 25, 40, 60 m; ridge 0.610): 8 m leaves the 10 m wiggles of unevenly sampled
-/// bounds and folds the frame at kinks; 40 m rounds kinked lanelet joints by up to 1.3-2.5 m
-/// (about what drivers cut), 60 m by 3-4 m, which is another lane. Steady bends (the roundabout's circle) pass unchanged at any of these.
-pub const SMOOTH_CUTOFF_M: f64 = 40.0;
+/// with ridge_path against ridge on MA 008-011 fitted on 000-007 (issue 9; ridge 0.610, ADE 3 s
+/// of ridge_path 0.617, 0.584, 0.568 at 25, 40, 60 m; 0.5685 at 60 m within the bound below):
+/// 8 m leaves the 10 m wiggles of unevenly sampled bounds and folds the frame at kinks; from
+/// 40 to 60 m the frame follows how drivers steer (they round the map's straight-to-arc
+/// joints rather than turn at them): ridge_path's error across the direction of travel falls
+/// by a fifth, though the tracks' mean |d| barely changes. 100 m within 2.5 m scored 0.5655
+/// but pulls a roundabout's ring 2 m off its lane (the ring's 20 m radius is no longer a slow
+/// bend at that scale); at 60 m it stays.
+pub const SMOOTH_CUTOFF_M: f64 = 60.0;
+/// How far the smoothing may move a path from its lanelets' centreline: at 60 m, kinked lanelet
+/// joints would be cut by up to 3.9 m on MA, which is the next lane; bounded, by what the 40 m
+/// smoothing before cut (2.5 m), at no cost to ridge_path.
+pub const MAX_SMOOTHING_OFFSET_M: f64 = 2.5;
 
 /// The smoothed line of one path and what the smoothing did.
 struct PathGeometry {
@@ -165,7 +173,8 @@ struct PathGeometry {
 /// Lanelet centrelines meet at kinks and wiggle where the bounds are unevenly sampled; a kink's
 /// radius is below a lane's half-width, which folds the Frenet frame there (two (s, d) for one
 /// point). So the joined centreline is resampled at even arc length, extended straight along
-/// its end headings, smoothed with curvature continuity ([`super::smooth::whittaker`]) and
+/// its end headings, smoothed with curvature continuity, within [`MAX_SMOOTHING_OFFSET_M`] of the centreline
+/// ([`super::smooth::whittaker_within`]), and
 /// resampled evenly again.
 fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
     let even = Polyline::even_points(raw, STEP_M)?;
@@ -188,9 +197,10 @@ fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
     );
     all.extend_from_slice(&even);
     all.extend((1..=n_after).map(|k| last + tail * (k as f64 * STEP_M)));
-    let smoothed = super::smooth::whittaker(
+    let smoothed = super::smooth::whittaker_within(
         &all,
         super::smooth::lambda_for_cutoff(SMOOTH_CUTOFF_M, STEP_M),
+        MAX_SMOOTHING_OFFSET_M,
     );
     // The smoother keeps the even spacing to well below a millimetre on these curvatures, and
     // resampling a polyline again would cut its corners by varying amounts (curvature noise).

@@ -24,8 +24,14 @@ pub fn lambda_for_cutoff(cutoff_m: f64, step_m: f64) -> f64 {
 
 /// Smoothed copy of `y` (see the module docs); fewer than 4 points are returned as they are.
 pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
+    whittaker_weighted(y, &vec![1.0; y.len()], lambda)
+}
+
+/// [`whittaker`] with a weight per point: `x` minimises `sum w_i |x_i - y_i|^2 + lambda
+/// |D3 x|^2`, so a heavier point is held closer to its datum.
+pub fn whittaker_weighted(y: &[DVec2], w: &[f64], lambda: f64) -> Vec<DVec2> {
     let n = y.len();
-    if n <= BAND || lambda.is_nan() || lambda <= 0.0 {
+    if n <= BAND || lambda.is_nan() || lambda <= 0.0 || w.len() != n {
         return y.to_vec();
     }
     // The smoother reproduces sequences linear in the index exactly, so smoothing only the
@@ -34,15 +40,41 @@ pub fn whittaker(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
     let (first, last) = (y[0], y[n - 1]);
     let chord = |i: usize| first.lerp(last, i as f64 / (n - 1) as f64);
     let residual: Vec<DVec2> = y.iter().enumerate().map(|(i, p)| *p - chord(i)).collect();
-    let mut x = solve(&residual, lambda);
+    let mut x = solve(&residual, w, lambda);
     for (i, p) in x.iter_mut().enumerate() {
         *p += chord(i);
     }
     x
 }
 
-/// Solves `(I + lambda D3^T D3) x = y`.
-fn solve(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
+/// [`whittaker`] that keeps every point within `max_offset` (metres, to within a few
+/// centimetres) of its datum: where the smoothed line strays further, those points' weights
+/// grow and the line is smoothed again, so a strong smoothing rounds gentle bends as it
+/// likes but cannot carry a sharp corner off into the next lane.
+pub fn whittaker_within(y: &[DVec2], lambda: f64, max_offset: f64) -> Vec<DVec2> {
+    /// Re-weightings tried; each one brings the worst points most of the way to the bound.
+    const ROUNDS: usize = 12;
+    let mut w = vec![1.0; y.len()];
+    let mut x = whittaker(y, lambda);
+    for _ in 0..ROUNDS {
+        let mut strayed = false;
+        for ((wi, xi), yi) in w.iter_mut().zip(&x).zip(y) {
+            let offset = xi.distance(*yi);
+            if offset > max_offset {
+                *wi *= (offset / max_offset).powi(4).min(1e6);
+                strayed = true;
+            }
+        }
+        if !strayed {
+            break;
+        }
+        x = whittaker_weighted(y, &w, lambda);
+    }
+    x
+}
+
+/// Solves `(W + lambda D3^T D3) x = W y`.
+fn solve(y: &[DVec2], w: &[f64], lambda: f64) -> Vec<DVec2> {
     let n = y.len();
     // a[i][k] = A[i][i - k], the lower band of A = I + lambda D^T D.
     let mut a = vec![[0.0f64; BAND + 1]; n];
@@ -53,8 +85,8 @@ fn solve(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
             }
         }
     }
-    for row in a.iter_mut() {
-        row[0] += 1.0;
+    for (row, wi) in a.iter_mut().zip(w) {
+        row[0] += wi;
     }
     // In-place banded Cholesky: a becomes L (A is positive definite: I plus a Gram matrix).
     for i in 0..n {
@@ -71,7 +103,7 @@ fn solve(y: &[DVec2], lambda: f64) -> Vec<DVec2> {
             };
         }
     }
-    let mut x = y.to_vec();
+    let mut x: Vec<DVec2> = y.iter().zip(w).map(|(p, wi)| *p * *wi).collect();
     for i in 0..n {
         let mut v = x[i];
         for k in 1..=BAND.min(i) {
@@ -118,6 +150,52 @@ mod tests {
         for p in &out[20..180] {
             assert!(p.y.abs() < 1e-3, "{p}");
         }
+    }
+
+    #[test]
+    fn a_bounded_smoothing_rounds_a_corner_within_the_bound() {
+        // A right-angled corner sampled every 0.5 m: smoothing as strongly as reference paths
+        // are smoothed cuts it by metres; bounded, by at most 1 m, and still smoothly.
+        let pts: Vec<DVec2> = (0..400)
+            .map(|i| {
+                let t = i as f64 * 0.5;
+                if t < 100.0 {
+                    DVec2::new(t, 0.0)
+                } else {
+                    DVec2::new(100.0, t - 100.0)
+                }
+            })
+            .collect();
+        let lambda = lambda_for_cutoff(60.0, 0.5);
+        let free = whittaker(&pts, lambda);
+        let cut = |x: &[DVec2]| {
+            x.iter()
+                .zip(&pts)
+                .map(|(a, b)| a.distance(*b))
+                .fold(0.0, f64::max)
+        };
+        assert!(cut(&free) > 3.0, "unbounded cut {}", cut(&free));
+        let bounded = whittaker_within(&pts, lambda, 1.0);
+        assert!(cut(&bounded) < 1.05, "bounded cut {}", cut(&bounded));
+        // No kink left: the turn per 0.5 m step changes gradually (continuous curvature).
+        let turn = |i: usize| {
+            let (a, b) = (bounded[i] - bounded[i - 1], bounded[i + 1] - bounded[i]);
+            a.perp_dot(b).atan2(a.dot(b))
+        };
+        // A circular arc cutting the corner by 1 m has a radius of 2.4 m; the bounded line
+        // bends no tighter than 4 m (0.125 rad per 0.5 m step).
+        for i in 2..bounded.len() - 2 {
+            assert!(turn(i).abs() < 0.125, "turn {} at {i}", turn(i));
+            assert!((turn(i + 1) - turn(i)).abs() < 0.01, "turn jumps at {i}");
+        }
+        // Points already within the bound are smoothed as before.
+        let gentle: Vec<DVec2> = (0..200)
+            .map(|i| DVec2::new(i as f64 * 0.5, (i as f64 * 0.02).sin()))
+            .collect();
+        assert_eq!(
+            whittaker_within(&gentle, 1000.0, 5.0),
+            whittaker(&gentle, 1000.0)
+        );
     }
 
     #[test]

@@ -267,8 +267,10 @@ fn a_lanelet_with_jittered_bounds_gives_a_smooth_path() {
         prev = Some(k);
         s += 0.5;
     }
+    // The 60 m smoothing rounds the straight-to-arc joints (a step in curvature) as a
+    // transition curve would, by about 0.6 m; the jitter itself moves it by centimetres.
     assert!(
-        p.max_offset_from_centreline_m < 0.5,
+        p.max_offset_from_centreline_m < 1.0,
         "{}",
         p.max_offset_from_centreline_m
     );
