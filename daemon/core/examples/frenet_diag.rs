@@ -5,6 +5,10 @@
 //! smooth tracks, and the worst samples.
 //!
 //! cargo run --release -p hatn-core --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
+//!
+//! Experiments, by environment: `WIDTHS=1` prints every road lanelet's width; `LANE_COPIES=D`
+//! (with `LANE_MIN_W=W`, default 6) gives every path whose lanelets are on average at least W
+//! metres wide two parallel copies at +-D metres, as if those lanelets held two lanes each.
 
 // A diagnostic that walks several parallel arrays by index.
 #![allow(clippy::needless_range_loop)]
@@ -26,14 +30,18 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .position(|a| a == "--")
         .ok_or_else(|| anyhow::anyhow!("usage: MAP FIT... -- EVAL... [-- EVAL_MAP]"))?;
-    let map = Map::load(&PathBuf::from(&args[0]))?;
+    let mut map = Map::load(&PathBuf::from(&args[0]))?;
     let fit: Vec<PathBuf> = args[1..sep].iter().map(PathBuf::from).collect();
     let rest = &args[sep + 1..];
     let (eval, eval_map) = match rest.iter().position(|a| a == "--") {
-        Some(i) => (&rest[..i], Some(Map::load(&PathBuf::from(&rest[i + 1]))?)),
+        Some(i) => (
+            &rest[..i],
+            Some(with_lane_copies(Map::load(&PathBuf::from(&rest[i + 1]))?)),
+        ),
         None => (rest, None),
     };
     let eval: Vec<PathBuf> = eval.iter().map(PathBuf::from).collect();
+    map = with_lane_copies(map);
     let opts = ReadOptions::default();
     let fit_recs = read_recordings(&fit, &opts)?;
     let emap = eval_map.as_ref().unwrap_or(&map);
@@ -86,6 +94,22 @@ fn main() -> anyhow::Result<()> {
             .map(|(o, i)| format!("{i}:{o:.2}"))
             .collect::<Vec<_>>()
     );
+    if std::env::var("WIDTHS").is_ok() {
+        let mut widths: Vec<(f64, i64)> = emap
+            .lanelets
+            .iter()
+            .filter(|l| l.subtype == "road" || l.subtype.is_empty())
+            .map(|l| (lanelet_width(l), l.osm_id))
+            .collect();
+        widths.sort_by(|a, b| b.0.total_cmp(&a.0));
+        println!(
+            "lanelet widths at their middle (m), widest first: {:?}",
+            widths
+                .iter()
+                .map(|(w, id)| format!("{id}:{w:.1}"))
+                .collect::<Vec<_>>()
+        );
+    }
     println!(
         "paths {} max |curvature| {max_k:.3} 1/m on path {max_k_path}; max offset from raw centreline {max_off:.2} m",
         emap.reference_paths.len()
@@ -109,6 +133,8 @@ fn main() -> anyhow::Result<()> {
     let mut split_ade = [[0.0f64; 2]; 2];
     let mut split_fde = [[0.0f64; 2]; 2];
     let (mut oracle_ade, mut oracle_fde) = (0.0f64, 0.0f64);
+    // By |d| now (<0.5, <1, <2, >=2 m): samples, sum ridge ADE, sum ridge_path ADE.
+    let mut by_d = [(0usize, 0.0f64, 0.0f64); 4];
     for rec in &recs {
         let assigned = assign_recording(emap, rec);
         for (ti, a) in assigned.iter().enumerate() {
@@ -241,6 +267,15 @@ fn main() -> anyhow::Result<()> {
             e.1 += a;
             e.2 += b;
             let f0 = route.frenet[w.current];
+            let bucket = match f0.d.abs() {
+                x if x < 0.5 => 0,
+                x if x < 1.0 => 1,
+                x if x < 2.0 => 2,
+                _ => 3,
+            };
+            by_d[bucket].0 += 1;
+            by_d[bucket].1 += a;
+            by_d[bucket].2 += b;
             worst.push((
                 b - a,
                 format!(
@@ -308,6 +343,14 @@ fn main() -> anyhow::Result<()> {
         oracle_ade / n as f64,
         oracle_fde / n as f64
     );
+    for (i, (c, a, b)) in by_d.iter().enumerate() {
+        println!(
+            "|d| now bucket {i} (<0.5, <1, <2, >=2 m): n {c} ridge {:.3} ridge_path {:.3} excess*n {:.1}",
+            a / *c as f64,
+            b / *c as f64,
+            b - a
+        );
+    }
     println!("per path (n, ridge ADE, ridge_path ADE, excess*n):");
     let mut pp: Vec<_> = per_path.into_iter().collect();
     pp.sort_by(|a, b| {
@@ -408,4 +451,71 @@ fn predict_oracle(
             })
             .collect(),
     )
+}
+
+/// Distance between a lanelet's bounds at the middle of its centreline.
+fn lanelet_width(l: &hatn_core::map::Lanelet) -> f64 {
+    let dist = |p: DVec2, line: &[DVec2]| {
+        line.windows(2)
+            .map(|w| {
+                let (a, b) = (w[0], w[1]);
+                let t = ((p - a).dot(b - a) / (b - a).length_squared().max(1e-12)).clamp(0.0, 1.0);
+                p.distance(a + (b - a) * t)
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let c = l.centerline[l.centerline.len() / 2];
+    dist(c, &l.left) + dist(c, &l.right)
+}
+
+/// Experiment (env LANE_COPIES=offset): every path whose lanelets are all at least 6 m wide
+/// gets two parallel copies at +-offset, as if its lanelets held two lanes.
+fn with_lane_copies(mut map: Map) -> Map {
+    let Some(off) = std::env::var("LANE_COPIES")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    else {
+        return map;
+    };
+    use hatn_core::frenet::Polyline;
+    let n = map.reference_paths.len();
+    let mut added = 0;
+    for i in 0..n {
+        let p = map.reference_paths[i].clone();
+        let min_w: f64 = std::env::var("LANE_MIN_W")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(6.0);
+        let mean_w = p
+            .lanelets
+            .iter()
+            .map(|&l| lanelet_width(&map.lanelets[l]))
+            .sum::<f64>()
+            / p.lanelets.len().max(1) as f64;
+        if mean_w < min_w {
+            continue;
+        }
+        for side in [-1.0, 1.0] {
+            let pts: Vec<DVec2> = p
+                .line
+                .arc_lengths()
+                .iter()
+                .map(|&s| p.line.to_cartesian(Frenet { s, d: side * off }))
+                .collect();
+            let Some(line) = Polyline::starting_at(&pts, p.line.start()) else {
+                continue;
+            };
+            let mut q = p.clone();
+            q.id = map.reference_paths.len() as u32;
+            q.line = line;
+            for &l in &q.lanelets {
+                map.paths_by_lanelet[l].push(q.id);
+            }
+            map.conflicts_by_path.push(Vec::new());
+            map.reference_paths.push(q);
+            added += 1;
+        }
+    }
+    println!("lane copies: {added} paths added at +-{off} m");
+    map
 }
