@@ -1,7 +1,9 @@
 //! `hatn demo` from scratch, and the online score of a replay against `hatn eval` on the same
 //! recording: both score the same samples with the served predictor (path_cv when hatnd has
 //! the map, constant velocity without), so they must agree within 1%; with the learned model
-//! (`--model`) online and offline run the same code on the same inputs, so within 1e-4 m.
+//! (`--model`) online and offline run the same code on the same inputs: within 1e-5 m where
+//! the offline run is replay's own (on the recording as sent, f32; only the predictions'
+//! rounding to f32 on the way back remains), within 1e-4 m against `hatn eval` on the file.
 
 #![allow(clippy::unwrap_used)]
 
@@ -31,7 +33,7 @@ fn demo_then_replay_matches_eval_within_one_percent() {
         let online = num(&demo, &["replay", "online", metric]);
         let offline = num(&demo, &["replay", "offline_hatn", metric]);
         assert!(
-            (online - offline).abs() < 1e-4,
+            (online - offline).abs() < 1e-5,
             "demo {metric}: {online} vs {offline}"
         );
     }
@@ -113,7 +115,7 @@ fn demo_then_replay_matches_eval_within_one_percent() {
         let offline = num(&replay, &["offline_hatn_adapted", metric]);
         eprintln!("{metric}: online {online:.6} m, hatn eval --adapt {offline:.6} m");
         assert!(
-            (online - offline).abs() < 1e-4,
+            (online - offline).abs() < 1e-5,
             "{metric} (hatn_adapted): online {online} vs eval {offline}"
         );
     }

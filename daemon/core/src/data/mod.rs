@@ -74,6 +74,30 @@ impl Track {
         }
     }
 
+    /// This track as hatnd receives it: every value [`Track::agent_state`] sends, rounded to
+    /// f32. At INTERACTION's kilometre coordinates the rounding moves a position by up to
+    /// 6e-5 m, which moves ADE and FDE by about 1e-4 m; scoring what hatnd served against an
+    /// offline run on these inputs compares the computation alone.
+    pub fn as_sent(&self) -> Track {
+        let wire = |v: f64| f64::from(v as f32);
+        Track {
+            id: self.id,
+            kind: self.kind,
+            length: wire(self.length),
+            width: wire(self.width),
+            points: self
+                .points
+                .iter()
+                .map(|p| TrackPoint {
+                    pos: DVec2::new(wire(p.pos.x), wire(p.pos.y)),
+                    vel: DVec2::new(wire(p.vel.x), wire(p.vel.y)),
+                    yaw: wire(p.yaw),
+                    ..*p
+                })
+                .collect(),
+        }
+    }
+
     /// The observation at `frame`, if the track covers it.
     pub fn at_frame(&self, frame: i64) -> Option<&TrackPoint> {
         let i = frame - self.first_frame();
@@ -95,6 +119,15 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// Every track [`Track::as_sent`].
+    pub fn as_sent(&self) -> Recording {
+        Recording {
+            name: self.name.clone(),
+            path: self.path.clone(),
+            tracks: self.tracks.iter().map(Track::as_sent).collect(),
+        }
+    }
+
     pub fn first_frame(&self) -> i64 {
         self.tracks
             .iter()
@@ -117,5 +150,36 @@ impl Recording {
             .iter()
             .enumerate()
             .filter_map(move |(i, t)| t.at_frame(frame).map(|p| (i, p)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_track_as_sent_is_what_the_wire_carries() {
+        let p = |frame: i64, x: f64| TrackPoint {
+            frame,
+            timestamp_ms: frame * 100,
+            pos: DVec2::new(1_033.364_012_345, x),
+            vel: DVec2::new(0.123_456_789, -4.987_654_321),
+            yaw: 1.376_000_123_4,
+        };
+        let track = Track {
+            id: 7,
+            kind: AgentKind::Car,
+            length: 4.421_234_5,
+            width: 1.623_456_7,
+            points: vec![p(1, 990.401_987_654), p(2, 990.411_012_345)],
+        };
+        let sent = track.as_sent();
+        for (a, b) in track.points.iter().zip(&sent.points) {
+            assert_eq!(track.agent_state(a), sent.agent_state(b));
+            assert_ne!(a.pos, b.pos, "f64 positions round at kilometre coordinates");
+            assert!(a.pos.distance(b.pos) < 1e-4);
+            assert_eq!((a.frame, a.timestamp_ms), (b.frame, b.timestamp_ms));
+        }
+        assert_eq!(sent.as_sent(), sent);
     }
 }

@@ -232,6 +232,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         recs,
         name: scene_name,
     } = scene(&args, &out)?;
+    // Scored as hatnd receives them (see `hatn replay`).
+    let recs: Vec<Recording> = recs.iter().map(Recording::as_sent).collect();
     if recs.iter().all(|r| r.tracks.is_empty()) {
         bail!("the scene has no vehicles");
     }

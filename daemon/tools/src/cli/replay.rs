@@ -506,8 +506,13 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let map =
         Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
-    let recs = read_file(&args.tracks, &ReadOptions::default())
-        .with_context(|| format!("reading {}", args.tracks.display()))?;
+    // Scored as hatnd receives them (f32 on the wire), so that the offline runs below see the
+    // same inputs as hatnd and any difference is the daemon's.
+    let recs: Vec<Recording> = read_file(&args.tracks, &ReadOptions::default())
+        .with_context(|| format!("reading {}", args.tracks.display()))?
+        .iter()
+        .map(Recording::as_sent)
+        .collect();
     if recs.iter().all(|r| r.tracks.is_empty()) {
         bail!("{} has no vehicle tracks", args.tracks.display());
     }
