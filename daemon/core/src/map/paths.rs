@@ -153,7 +153,7 @@ const END_HEADING_M: f64 = 10.0;
 /// joints rather than turn at them): ridge_path's error across the direction of travel falls
 /// by a fifth, though the tracks' mean |d| barely changes. 100 m within 2.5 m scored 0.5655
 /// but pulls a roundabout's ring 2 m off its lane (the ring's 20 m radius is no longer a slow
-/// bend at that scale); at 60 m it stays.
+/// bend at that scale); at 60 m a 20 m ring moves inwards by 0.5 m (see the smoother's tests).
 pub const SMOOTH_CUTOFF_M: f64 = 60.0;
 /// How far the smoothing may move a path from its lanelets' centreline: at 60 m, kinked lanelet
 /// joints would be cut by up to 3.9 m on MA, which is the next lane; bounded, by what the 40 m

@@ -199,6 +199,41 @@ mod tests {
     }
 
     #[test]
+    fn a_roundabout_ring_keeps_its_radius() {
+        // Entry straight, three quarters of a 20 m ring, exit straight, every 0.5 m. At the
+        // reference paths' 60 m the ring's middle moves inwards by 0.5 m (2.5 % of its
+        // radius; 0.3 m at 40 m, 1.8 m at 100 m), the joints with the straights by 0.9 m.
+        let r = 20.0;
+        let arc = 1.5 * std::f64::consts::PI * r;
+        let at = |t: f64| -> DVec2 {
+            if t < 40.0 {
+                DVec2::new(t - 40.0, -r)
+            } else if t < 40.0 + arc {
+                let a = (t - 40.0) / r;
+                DVec2::new(r * a.sin(), -r * a.cos())
+            } else {
+                DVec2::new(-r, 0.0) + DVec2::new(0.0, -(t - 40.0 - arc))
+            }
+        };
+        let n = ((80.0 + arc) / 0.5) as usize;
+        let pts: Vec<DVec2> = (0..=n).map(|i| at(i as f64 * 0.5)).collect();
+        let out = whittaker_within(&pts, lambda_for_cutoff(60.0, 0.5), 2.5);
+        let mid = (40.0 + 0.5 * arc) / 0.5;
+        let off = |i: usize| (out[i].length() - r).abs();
+        let worst_middle = (mid as usize - 20..mid as usize + 20)
+            .map(off)
+            .fold(0.0, f64::max);
+        let worst = (0..out.len())
+            .map(|i| out[i].distance(pts[i]))
+            .fold(0.0, f64::max);
+        assert!(
+            worst_middle < 0.6,
+            "the ring's middle moved by {worst_middle} m"
+        );
+        assert!(worst < 1.0, "moved by {worst} m");
+    }
+
+    #[test]
     fn matches_a_dense_solve() {
         let y: Vec<DVec2> = (0..9)
             .map(|i| DVec2::new(i as f64, ((i * 7) % 5) as f64))
