@@ -173,9 +173,8 @@ struct PathGeometry {
 /// Lanelet centrelines meet at kinks and wiggle where the bounds are unevenly sampled; a kink's
 /// radius is below a lane's half-width, which folds the Frenet frame there (two (s, d) for one
 /// point). So the joined centreline is resampled at even arc length, extended straight along
-/// its end headings, smoothed with curvature continuity, within [`MAX_SMOOTHING_OFFSET_M`] of the centreline
-/// ([`super::smooth::whittaker_within`]), and
-/// resampled evenly again.
+/// its end headings, smoothed with curvature continuity within [`MAX_SMOOTHING_OFFSET_M`] of the
+/// centreline ([`super::smooth::whittaker_within`]), and resampled evenly again.
 fn smooth_path(raw: &[DVec2]) -> Option<PathGeometry> {
     let even = Polyline::even_points(raw, STEP_M)?;
     let raw_line = Polyline::new(&even)?;

@@ -76,7 +76,7 @@ pub fn whittaker_within(y: &[DVec2], lambda: f64, max_offset: f64) -> Vec<DVec2>
 /// Solves `(W + lambda D3^T D3) x = W y`.
 fn solve(y: &[DVec2], w: &[f64], lambda: f64) -> Vec<DVec2> {
     let n = y.len();
-    // a[i][k] = A[i][i - k], the lower band of A = I + lambda D^T D.
+    // a[i][k] = A[i][i - k], the lower band of A = W + lambda D^T D.
     let mut a = vec![[0.0f64; BAND + 1]; n];
     for r in 0..n - BAND {
         for (p, cp) in STENCIL.iter().enumerate() {
@@ -88,7 +88,8 @@ fn solve(y: &[DVec2], w: &[f64], lambda: f64) -> Vec<DVec2> {
     for (row, wi) in a.iter_mut().zip(w) {
         row[0] += wi;
     }
-    // In-place banded Cholesky: a becomes L (A is positive definite: I plus a Gram matrix).
+    // In-place banded Cholesky: a becomes L (A is positive definite: positive weights plus a
+    // Gram matrix).
     for i in 0..n {
         for k in (0..=BAND.min(i)).rev() {
             let j = i - k;
@@ -199,7 +200,7 @@ mod tests {
     }
 
     #[test]
-    fn a_roundabout_ring_keeps_its_radius() {
+    fn a_roundabout_ring_moves_inwards_by_half_a_metre_at_most() {
         // Entry straight, three quarters of a 20 m ring, exit straight, every 0.5 m. At the
         // reference paths' 60 m the ring's middle moves inwards by 0.5 m (2.5 % of its
         // radius; 0.3 m at 40 m, 1.8 m at 100 m), the joints with the straights by 0.9 m.
