@@ -137,6 +137,7 @@ fn main() -> anyhow::Result<()> {
     let mut by_d = [(0usize, 0.0f64, 0.0f64); 4];
     for rec in &recs {
         let assigned = assign_recording(emap, rec);
+        let arcs: Vec<Vec<f64>> = rec.tracks.iter().map(own_arc).collect();
         for (ti, a) in assigned.iter().enumerate() {
             let Some((pid, fr)) = a else { continue };
             let line = &emap.path(*pid).line;
@@ -257,7 +258,7 @@ fn main() -> anyhow::Result<()> {
                 a += ea / 30.0;
                 b += eb / 30.0;
             }
-            if let Some(po) = predict_oracle(&oracle, track, w.current) {
+            if let Some(po) = predict_oracle(&oracle, track, &arcs[w.track], w.current) {
                 oracle_ade += (0..30).map(|k| po[k].distance(truth[k])).sum::<f64>() / 30.0;
                 oracle_fde += po[29].distance(truth[29]);
             }
@@ -434,10 +435,10 @@ fn fit_oracle(
 fn predict_oracle(
     model: &hatn_core::baselines::ridge::LinearModel,
     track: &hatn_core::data::Track,
+    arc: &[f64],
     current: usize,
 ) -> Option<Vec<DVec2>> {
-    let arc = own_arc(track);
-    let (x, _) = oracle_xy(track, &arc, current)?;
+    let (x, _) = oracle_xy(track, arc, current)?;
     let y = model.predict(&x);
     let mut s = arc[current];
     Some(
@@ -455,17 +456,10 @@ fn predict_oracle(
 
 /// Distance between a lanelet's bounds at the middle of its centreline.
 fn lanelet_width(l: &hatn_core::map::Lanelet) -> f64 {
-    let dist = |p: DVec2, line: &[DVec2]| {
-        line.windows(2)
-            .map(|w| {
-                let (a, b) = (w[0], w[1]);
-                let t = ((p - a).dot(b - a) / (b - a).length_squared().max(1e-12)).clamp(0.0, 1.0);
-                p.distance(a + (b - a) * t)
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
+    use hatn_core::frenet::Polyline;
     let c = l.centerline[l.centerline.len() / 2];
-    dist(c, &l.left) + dist(c, &l.right)
+    let to = |bound: &[DVec2]| Polyline::new(bound).map_or(0.0, |b| b.project(c).d.abs());
+    to(&l.left) + to(&l.right)
 }
 
 /// Experiment (env LANE_COPIES=offset): every path whose lanelets are all at least 6 m wide
