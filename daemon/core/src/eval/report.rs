@@ -165,6 +165,19 @@ impl EvalReport {
             }
             out.push('\n');
         }
+        // ADE at 3 s split along and across the true direction of travel (means only).
+        type PickMean = fn(&ErrorSummary) -> f64;
+        let split: [(&str, PickMean); 2] = [
+            ("along", |s| s.ade_along_3s),
+            ("across", |s| s.ade_across_3s),
+        ];
+        for (label, pick) in split {
+            let _ = write!(out, "{:<7}{:<9}", "ADE", format!("3s {label}"));
+            for (_, s) in &methods {
+                let _ = write!(out, "{:>CELL$}", format!("{:.3}", pick(s)));
+            }
+            out.push('\n');
+        }
         let opt = |v: Option<f64>, unit: &str| {
             v.map_or_else(|| "n/a (no model)".to_owned(), |x| format!("{x:.3}{unit}"))
         };
