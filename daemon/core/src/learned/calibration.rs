@@ -189,6 +189,18 @@ impl Calibration {
                     .all(|s| s.is_finite() && *s >= 0.0),
                 "adapted.sigma_per_spread must be non-negative numbers"
             );
+            // A negative offset would make sqrt(u² + w) NaN for a vehicle whose filter is sure.
+            anyhow::ensure!(
+                a.spread_offset_m2.len() == T_F,
+                "adapted.spread_offset_m2 has {} steps, the model predicts {T_F}",
+                a.spread_offset_m2.len()
+            );
+            anyhow::ensure!(
+                a.spread_offset_m2
+                    .iter()
+                    .all(|w| w.is_finite() && *w >= 0.0),
+                "adapted.spread_offset_m2 must be non-negative numbers"
+            );
         }
         Ok(())
     }
@@ -335,5 +347,12 @@ mod tests {
             Some(c.clone())
         );
         assert!(!c.fit_adapted(&errors[..1], &[None]));
+        // A file whose adapted offsets are short or negative is refused, as its radii are.
+        for bad in [vec![0.0f32; T_F - 1], vec![-1.0f32; T_F]] {
+            let mut broken = c.clone();
+            broken.adapted.as_mut().expect("fitted").spread_offset_m2 = bad;
+            broken.save(dir.path()).expect("saving");
+            assert!(Calibration::load(dir.path()).is_err());
+        }
     }
 }
