@@ -34,6 +34,10 @@ pub struct Polyline {
     points: Vec<DVec2>,
     s: Vec<f64>,
     normals: Vec<DVec2>,
+    /// Each segment's unit direction and its heading (radians): read per node and step of
+    /// every scene, so kept rather than recomputed (a square root and an atan2 each time).
+    tangents: Vec<DVec2>,
+    headings: Vec<f64>,
     /// A circle holding each run of [`CHUNK`] segments (centre, radius): a projection skips
     /// the runs that cannot hold a nearer foot point than the best one found.
     chunks: Vec<(DVec2, f64)>,
@@ -112,10 +116,17 @@ impl Polyline {
         }
         normals.push(seg_normal(n - 2));
         let chunks = chunk_bounds(&points);
+        let tangents: Vec<DVec2> = points
+            .windows(2)
+            .map(|w| (w[1] - w[0]).normalize())
+            .collect();
+        let headings = tangents.iter().map(|t| t.y.atan2(t.x)).collect();
         Some(Self {
             points,
             s,
             normals,
+            tangents,
+            headings,
             chunks,
         })
     }
@@ -193,8 +204,7 @@ impl Polyline {
 
     /// Unit tangent (direction of travel) at arc length `s`.
     pub fn tangent_at(&self, s: f64) -> DVec2 {
-        let i = self.segment_at(s);
-        (self.points[i + 1] - self.points[i]).normalize()
+        self.tangents[self.segment_at(s)]
     }
 
     /// Metres travelled per metre of arc length at `f`: about `1 - curvature * d`, exactly
@@ -214,8 +224,7 @@ impl Polyline {
 
     /// Heading (radians, atan2 convention) of the path at arc length `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
-        let t = self.tangent_at(s);
-        t.y.atan2(t.x)
+        self.headings[self.segment_at(s)]
     }
 
     /// Frenet -> Cartesian.
