@@ -123,11 +123,12 @@ impl Mekf {
             *to = f64::from(*from);
         }
         let h = &self.h[..m * n];
-        // H P (m × n): P is symmetric, so row c is P h_c.
-        for c in 0..m {
-            let hc = &h[c * n..(c + 1) * n];
-            for j in 0..n {
-                self.hp[c * n + j] = dot(&self.p[j * n..(j + 1) * n], hc);
+        // H P (m × n): P is symmetric, so row c is P h_c. Row by row of P, so each is read
+        // from memory once for all m products (P is 130 × 130 f64, 135 KB a vehicle).
+        for j in 0..n {
+            let pj = &self.p[j * n..(j + 1) * n];
+            for c in 0..m {
+                self.hp[c * n + j] = dot(pj, &h[c * n..(c + 1) * n]);
             }
         }
         // S = H P Hᵀ + R (m × m), then its Cholesky factor L (lower, in place).
@@ -176,9 +177,15 @@ impl Mekf {
             }
             diverged |= !(row[0].is_finite() && row[0] > 0.0);
         }
-        for r in 0..n {
-            for j in r + 1..n {
-                self.p[j * n + r] = self.p[r * n + j];
+        // The mirror in tiles, so the column-wise writes stay within a few cache lines.
+        const TILE: usize = 16;
+        for r0 in (0..n).step_by(TILE) {
+            for j0 in (r0..n).step_by(TILE) {
+                for r in r0..(r0 + TILE).min(n) {
+                    for j in j0.max(r + 1)..(j0 + TILE).min(n) {
+                        self.p[j * n + r] = self.p[r * n + j];
+                    }
+                }
             }
         }
         if diverged {
