@@ -24,7 +24,7 @@
 
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::gru::{Gru, GruConfig};
-use burn::nn::{Linear, LinearConfig};
+use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, tanh};
 use hatn_types::{T_F, T_H};
@@ -181,6 +181,9 @@ impl Edn {
         export_gru(w, "edn.decoder", &self.decoder)?;
         export_linear(w, "edn.dense1", &self.dense1)?;
         export_linear(w, "edn.dense2", &self.dense2)?;
+        if let Some(skip) = &self.skip {
+            export_linear(w, "edn.skip", skip)?;
+        }
         export_linear(w, "edn.output", &self.output)
     }
 }
@@ -264,6 +267,8 @@ pub struct Edn {
     dense1: Linear,
     dense2: Linear,
     output: Linear,
+    /// The history's linear path to the increments (`EdnConfig::skip`), from zero.
+    skip: Option<Linear>,
     /// Intention inputs of the decoder (off: fed as zeros).
     goal_input: bool,
     time_input: bool,
@@ -277,8 +282,26 @@ impl Edn {
             dense1: LinearConfig::new(c.rnn_hidden, c.dense).init(device),
             dense2: LinearConfig::new(c.dense, c.dense).init(device),
             output: LinearConfig::new(c.dense, 2).init(device),
+            // Zero until training sets it (`Edn::set_skip`).
+            skip: c.skip.then(|| {
+                LinearConfig::new(T_H * EDN_IN, 2 * T_F)
+                    .with_initializer(Initializer::Zeros)
+                    .init(device)
+            }),
             goal_input: c.intention.goal(),
             time_input: c.intention.time(),
+        }
+    }
+
+    /// Sets the skip path (`[T_H * EDN_IN, 2 T_F]` row-major, and its bias); a model without
+    /// one is left as it is.
+    pub fn set_skip(&mut self, weight: Vec<f32>, bias: Vec<f32>, device: &Device) {
+        if let Some(l) = self.skip.as_mut() {
+            let w =
+                Tensor::<2>::from_data(TensorData::new(weight, [T_H * EDN_IN, 2 * T_F]), device);
+            let b = Tensor::<1>::from_data(TensorData::new(bias, [2 * T_F]), device);
+            l.weight = burn::module::Param::from_tensor(w).set_require_grad(false);
+            l.bias = Some(burn::module::Param::from_tensor(b).set_require_grad(false));
         }
     }
 
@@ -296,8 +319,23 @@ impl Edn {
             0.0
         };
         let goal: Tensor<2> = goal.mul_scalar(goal_scale).unsqueeze_dim(1);
+        // Fixed (no gradient reaches it): fitted once by least squares, see `Edn::set_skip`.
+        // On detached copies, so that no graph is recorded for it at all (a recorded branch
+        // that backward never visits is kept alive by the parameters: training slowed down
+        // epoch after epoch).
+        let skip: Option<Tensor<3>> = self.skip.as_ref().map(|l| {
+            let w = l.weight.val().detach();
+            let x = history.clone().detach().reshape([b, T_H * EDN_IN]);
+            let y = match &l.bias {
+                Some(bias) => x.matmul(w) + bias.val().detach().unsqueeze_dim::<2>(0),
+                None => x.matmul(w),
+            };
+            y.reshape([b, T_F, 2])
+        });
         // The current increment (last past step, channels ds, dd) starts the decoding.
         let mut prev: Tensor<2> = history.slice(s![.., t - 1, 0..2]).reshape([b, 2]);
+        // The decoder's running increment; what it is fed back (`prev`) adds the skip path.
+        let mut chain = prev.clone();
         let mut outs = Vec::with_capacity(T_F);
         for k in 0..T_F {
             let step_input = if self.time_input {
@@ -317,7 +355,11 @@ impl Edn {
             // Residual on the previous increment: a zero output continues at constant speed
             // along the path, so the network only learns the change (and the first steps, where
             // motion is nearly constant, start right).
-            let y = prev + self.output.forward(y).mul_scalar(RESIDUAL_SCALE);
+            chain = chain + self.output.forward(y).mul_scalar(RESIDUAL_SCALE);
+            let y = match &skip {
+                Some(skip) => chain.clone() + skip.clone().slice(s![.., k, ..]).reshape([b, 2]),
+                None => chain.clone(),
+            };
             outs.push(y.clone());
             prev = y;
         }

@@ -7,6 +7,8 @@
 
 use std::time::Instant;
 
+use anyhow::Context as _;
+
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
@@ -296,6 +298,41 @@ impl EdnEpochs<'_> {
     }
 }
 
+/// Ridge strength of the EDN's skip path (relative, on standardised features as the ridge
+/// baselines): the history repeats `d_t` in every step, so some is needed.
+const SKIP_ALPHA: f64 = 1e-6;
+
+/// The EDN's skip path (`EdnConfig::skip`) fitted by least squares on the training rows: the
+/// linear map of the history to what the future increments add to the current one (the
+/// decoder's starting point). Returns the weight `[T_H * EDN_IN, 2 T_F]` and the bias.
+pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    use hatn_core::baselines::ridge::Moments;
+    use hatn_core::learned::features::EDN_IN;
+    use hatn_types::T_H;
+    let (p, q) = (T_H * EDN_IN, 2 * T_F);
+    let mut m = Moments::new(p, q);
+    let (mut x, mut y) = (vec![0.0; p], vec![0.0; q]);
+    for i in 0..d.n {
+        let h = &d.edn[i * p..(i + 1) * p];
+        let last = (T_H - 1) * EDN_IN;
+        for (to, v) in x.iter_mut().zip(h) {
+            *to = f64::from(*v);
+        }
+        for (k, to) in y.iter_mut().enumerate() {
+            *to = f64::from(d.target[i * q + k] - h[last + k % 2]);
+        }
+        m.add(&x, &y);
+    }
+    let fit = m
+        .solve(SKIP_ALPHA)
+        .map_err(|e| anyhow::anyhow!("fitting the EDN skip path: {e:?}"))?;
+    let (a, c) = fit.raw();
+    Ok((
+        a.iter().map(|&v| v as f32).collect(),
+        c.iter().map(|&v| v as f32).collect(),
+    ))
+}
+
 /// Trains a model on `train`, choosing epochs and weights on `val`; `log` gets every epoch.
 pub fn train(
     config: &HatnConfig,
@@ -305,13 +342,32 @@ pub fn train(
     progress: &mut dyn Progress,
     log: &mut dyn FnMut(&EpochLog) -> anyhow::Result<()>,
 ) -> anyhow::Result<Hatn> {
+    train_from(config, train, val, backend, None, progress, log)
+}
+
+/// [`train`] with the SGN of `sgn_from` (a model directory whose `sgn` config is `config`'s)
+/// instead of training one: only the EDN is trained, toward that SGN's goals. For the EDN's
+/// own ablations, which the SGN does not depend on (its 12 epochs are most of the time).
+pub fn train_from(
+    config: &HatnConfig,
+    train: &Dataset,
+    val: &Dataset,
+    backend: CpuBackend,
+    sgn_from: Option<&std::path::Path>,
+    progress: &mut dyn Progress,
+    log: &mut dyn FnMut(&EpochLog) -> anyhow::Result<()>,
+) -> anyhow::Result<Hatn> {
     config.validate()?;
     anyhow::ensure!(train.n > 0, "no training samples");
     anyhow::ensure!(val.n > 0, "no validation samples");
     let inner = backend.device();
     let device = inner.clone().autodiff();
     device.seed(config.train.seed);
-    let model = Hatn::new(config.clone(), device.clone());
+    let mut model = Hatn::new(config.clone(), device.clone());
+    if config.edn.skip {
+        let (w, b) = fit_skip(train)?;
+        model.edn.set_skip(w, b, &device);
+    }
     let mut shuffle = Shuffle(config.train.seed);
     let tc = &config.train;
     let batches = train.n.div_ceil(tc.batch);
@@ -322,12 +378,26 @@ pub fn train(
     };
 
     // Stage 1: SGN.
-    progress.stage("sgn", tc.sgn_epochs, batches);
+    if let Some(dir) = sgn_from {
+        let from = Hatn::load(dir, inner.clone())
+            .with_context(|| format!("reading the SGN of {}", dir.display()))?;
+        anyhow::ensure!(
+            from.config.sgn == config.sgn,
+            "the SGN of {} was trained with other settings (its config.json's \"sgn\") than this training's",
+            dir.display()
+        );
+        model.sgn = from.sgn.to_device(&device).train();
+    }
+    let sgn_epochs = if sgn_from.is_some() { 0 } else { tc.sgn_epochs };
+    progress.stage("sgn", sgn_epochs, batches);
     let mut sgn = model.sgn;
     let mut optim = adam();
     let mut best_sgn = (f64::INFINITY, sgn.valid(), Vec::new());
+    if sgn_epochs == 0 {
+        best_sgn.2 = sgn_validate(&sgn.valid(), val, config, &inner)?.goals;
+    }
     let mut since_best = 0;
-    for epoch in 0..tc.sgn_epochs {
+    for epoch in 0..sgn_epochs {
         let t0 = Instant::now();
         let order = shuffle.permutation(train.n);
         let mut total = 0.0;

@@ -10,7 +10,7 @@ use hatn_model::burn::optim::AdamConfig;
 use hatn_model::config::IntentionSignal;
 use hatn_model::dataset::Sample;
 use hatn_model::features::{edn_input, sgn_input};
-use hatn_model::train::{Quiet, edn_step, sgn_step, train};
+use hatn_model::train::{Quiet, edn_step, fit_skip, sgn_step, train, train_from};
 use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
 
 /// burn's device seed is one generator per device for the whole process, so tests that
@@ -107,7 +107,13 @@ fn a_tiny_model_overfits_a_handful_of_samples() {
 }
 
 fn tiny_trained(d: &Dataset, seed: u64) -> Hatn {
+    tiny_trained_with(d, seed, false)
+}
+
+/// [`tiny_trained`], with the EDN's skip path when `skip`.
+fn tiny_trained_with(d: &Dataset, seed: u64, skip: bool) -> Hatn {
     let mut cfg = HatnConfig::tiny();
+    cfg.edn.skip = skip;
     cfg.train.seed = seed;
     cfg.train.sgn_epochs = 1;
     cfg.train.edn_epochs = 1;
@@ -139,6 +145,73 @@ fn same_seed_same_weights_and_a_saved_model_reloads_to_identical_predictions() {
             (sum - 1.0).abs() < 1e-4,
             "insertion probabilities sum to {sum}"
         );
+    }
+}
+
+/// The EDN's skip path is the least-squares fit of the training rows and stays so: training
+/// moves only what the gradient reaches.
+#[test]
+fn the_skip_path_is_fitted_once_and_kept() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, rec) = scene(6, 60.0);
+    let d = dataset(&map, &rec, 10);
+    assert!(d.n > 0);
+    let (w, b) = fit_skip(&d).expect("fitting");
+    assert!(w.iter().all(|v| v.is_finite()) && w.iter().any(|&v| v != 0.0));
+    let model = tiny_trained_with(&d, 13, true);
+    let mut file = model.weight_file().expect("exporting");
+    let n = hatn_types::T_H * hatn_model::features::EDN_IN;
+    let shape = [n, 2 * hatn_types::T_F];
+    assert_eq!(file.take("edn.skip.weight", &shape).expect("a skip"), w);
+    assert_eq!(file.take("edn.skip.bias", &shape[1..]).expect("a bias"), b);
+}
+
+/// `--sgn-from`: the SGN comes over unchanged and only the EDN trains; an SGN trained with
+/// other settings is refused.
+#[test]
+fn an_sgn_taken_from_another_model_is_kept() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, rec) = scene(7, 60.0);
+    let d = dataset(&map, &rec, 10);
+    let source = tiny_trained(&d, 21);
+    let dir = tempfile::tempdir().expect("tempdir");
+    source.save(dir.path()).expect("saving");
+    let mut cfg = source.config.clone();
+    cfg.train.seed = 22;
+    let log = std::cell::Cell::new(0);
+    let model = train_from(
+        &cfg,
+        &d,
+        &d,
+        CpuBackend::Flex,
+        Some(dir.path()),
+        &mut Quiet,
+        &mut |l| {
+            assert_ne!(l.stage, "sgn", "the SGN trained");
+            log.set(log.get() + 1);
+            Ok(())
+        },
+    )
+    .expect("training the EDN only");
+    assert!(log.get() > 0);
+    let sgn = |m: &Hatn| {
+        let mut w = m.weight_file().expect("exporting");
+        w.take("sgn.f1_out.weight", &[16, 1]).expect("a weight")
+    };
+    assert_eq!(sgn(&model), sgn(&source));
+    cfg.sgn.rnn_hidden += 1;
+    let refused = train_from(
+        &cfg,
+        &d,
+        &d,
+        CpuBackend::Flex,
+        Some(dir.path()),
+        &mut Quiet,
+        &mut |_| Ok(()),
+    );
+    match refused {
+        Ok(_) => panic!("an SGN of another size was taken"),
+        Err(e) => assert!(format!("{e:#}").contains("other settings"), "{e:#}"),
     }
 }
 
@@ -274,17 +347,20 @@ fn the_served_forward_pass_matches_burn() {
     let idx: Vec<usize> = (0..d.n).collect();
     // Trained a little (weights away from their initialisation), default sizes and tiny ones.
     assert_served_matches_burn(&tiny_trained(&d, 3), &d, &idx);
+    assert_served_matches_burn(&tiny_trained_with(&d, 3, true), &d, &idx);
     let device = CpuBackend::Flex.device();
     device.seed(5);
     assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device.clone()), &d, &idx);
     // The ablations of `hatn train` are served as trained.
-    for (temporal, intention) in [
-        (false, IntentionSignal::Goal),
-        (true, IntentionSignal::None),
+    for (temporal, intention, skip) in [
+        (false, IntentionSignal::Goal, false),
+        (true, IntentionSignal::None, false),
+        (true, IntentionSignal::GoalTime, true),
     ] {
         let mut cfg = HatnConfig::tiny();
         cfg.sgn.temporal = temporal;
         cfg.edn.intention = intention;
+        cfg.edn.skip = skip;
         assert_served_matches_burn(&Hatn::new(cfg, device.clone()), &d, &idx);
     }
 }

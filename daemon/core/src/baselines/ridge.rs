@@ -168,6 +168,20 @@ pub struct LinearModel {
 }
 
 impl LinearModel {
+    /// The model as `y = x A + c` on the raw features: `A` (`[p, q]` row-major) and `c`.
+    pub fn raw(&self) -> (Vec<f64>, Vec<f64>) {
+        let mut a = vec![0.0; self.p * self.q];
+        let mut c = self.mean_y.clone();
+        for i in 0..self.p {
+            for j in 0..self.q {
+                let v = self.w[i * self.q + j] / self.scale[i];
+                a[i * self.q + j] = v;
+                c[j] -= self.mean_x[i] * v;
+            }
+        }
+        (a, c)
+    }
+
     pub fn predict(&self, x: &[f64]) -> Vec<f64> {
         let mut y = self.mean_y.clone();
         let rows = self.w.chunks_exact(self.q);

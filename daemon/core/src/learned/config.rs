@@ -76,6 +76,15 @@ pub struct EdnConfig {
     /// 0.0057 → 0.0055 m and ADE 3 s 0.430 → 0.421 → 0.421 m.
     #[serde(default)]
     pub near_weight: f64,
+    /// A linear path from the whole history straight to the 30 increments, added to what the
+    /// decoder predicts (`edn.skip`), fitted by least squares on the training rows and held
+    /// while the rest trains. The recurrent path alone estimates the current speed only to a
+    /// few millimetres per step; a linear map of the past does better on smoothed tracks. Off
+    /// by default: it amplifies position noise (on MA 012–015 with 2 cm of noise added, ADE
+    /// 3 s 2.59 m against 1.57 without it; see the README). false is also what a config
+    /// without the key means.
+    #[serde(default)]
+    pub skip: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -128,6 +137,7 @@ impl Default for HatnConfig {
                 dense: 64,
                 intention: IntentionSignal::GoalTime,
                 near_weight: 30.0,
+                skip: false,
             },
             train: TrainConfig {
                 seed: 1,

@@ -53,7 +53,7 @@ impl LearnedModel {
         };
         let sgn = Sgn::load(&mut weights, sizes)?;
         let e = &config.edn;
-        let edn = Edn::load(&mut weights, e.rnn_hidden, e.dense, e.intention)?;
+        let edn = Edn::load(&mut weights, e.rnn_hidden, e.dense, e.intention, e.skip)?;
         if let Some(extra) = weights
             .order
             .iter()

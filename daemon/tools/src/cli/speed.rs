@@ -158,11 +158,12 @@ pub fn speed(
                 .collect();
             fast.edn.decode_rows(&rows, 0, 0, T_F, &mut s, &mut incs);
         });
-        let mut contexts = vec![0.0f32; n * fast.edn.hidden];
+        let width = fast.edn.context_width();
+        let mut contexts = vec![0.0f32; n * width];
         let adapt_us = median_us(|| {
             sgn_goals(&fast, &inputs, &idx, &mut s, &mut goal_of);
             fast.edn.encode_rows(&histories, n, &mut s);
-            contexts.copy_from_slice(&s.contexts()[..n * fast.edn.hidden]);
+            contexts.copy_from_slice(&s.contexts()[..n * width]);
             let horizon = states[0].horizon();
             let rows: Vec<DecodeRow<'_>> = (0..n)
                 .map(|v| DecodeRow::of(history(v), goal_of[v], Some(states[v].theta())))
@@ -173,8 +174,7 @@ pub fn speed(
             // Each vehicle's correction: its τ steps re-predicted from the context with the
             // Jacobian (what `observe` runs once τ frames are in), then the filter update.
             for (v, state) in states[..n].iter_mut().enumerate() {
-                let h = fast.edn.hidden;
-                s.set_context(&contexts[v * h..(v + 1) * h]);
+                s.set_context(&contexts[v * width..(v + 1) * width]);
                 let row = DecodeRow::of(history(v), goal_of[v], None);
                 let tau = state.tau();
                 fast.edn.first_steps_from_context(

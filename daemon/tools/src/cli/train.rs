@@ -13,7 +13,7 @@ use hatn_core::data::{ReadOptions, Recording, read_recordings, windows};
 use hatn_core::map::Map;
 use hatn_core::scene::SceneConfig;
 use hatn_model::config::IntentionSignal;
-use hatn_model::train::{EpochLog, Progress, train};
+use hatn_model::train::{EpochLog, Progress, train_from};
 use hatn_model::{CpuBackend, Dataset, HatnConfig};
 
 pub const LOG_FILE: &str = "train_log.jsonl";
@@ -56,6 +56,14 @@ pub struct TrainArgs {
     /// Extra loss weight of the near horizon (`edn.near_weight`: step k weighs 1 + W/k).
     #[arg(long, value_name = "W")]
     pub near_weight: Option<f64>,
+    /// Take the SGN of this model directory (trained with the same SGN settings) and train only
+    /// the EDN: for the EDN's ablations, which do not change the SGN.
+    #[arg(long, value_name = "DIR")]
+    pub sgn_from: Option<PathBuf>,
+    /// With the EDN's linear skip path from the history to the increments (`edn.skip`):
+    /// better on smoothed tracks, worse on noisy positions (see the README).
+    #[arg(long)]
+    pub skip: bool,
     /// CPU backend.
     #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
     pub backend: CpuBackend,
@@ -154,6 +162,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if args.no_temporal {
         config.sgn.temporal = false;
     }
+    if args.skip {
+        config.edn.skip = true;
+    }
     if let Some(w) = args.near_weight {
         config.edn.near_weight = w;
     }
@@ -194,11 +205,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ),
         quiet: args.quiet,
     };
-    let model = train(
+    let model = train_from(
         &config,
         &train_set,
         &val_set,
         args.backend,
+        args.sgn_from.as_deref(),
         &mut bars,
         &mut |line| {
             let text = serde_json::to_string(line).context("encoding a log line")?;

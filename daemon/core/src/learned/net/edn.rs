@@ -24,6 +24,9 @@ pub struct Edn {
     dense2: Linear,
     /// The output layer (what online adaptation adjusts).
     pub output: Linear,
+    /// The linear path from the flattened history `[T_H * EDN_IN]` to the increments, added
+    /// to the decoder's (`EdnConfig::skip`).
+    skip: Option<Linear>,
 }
 
 /// Future increments of s and d (m), `[T_F, 2]` flattened.
@@ -60,8 +63,15 @@ impl Edn {
         hidden: usize,
         dense: usize,
         intention: super::super::config::IntentionSignal,
+        skip: bool,
     ) -> anyhow::Result<Self> {
+        let skip = if skip {
+            Some(Linear::load(w, "edn.skip", T_H * EDN_IN, 2 * T_F)?)
+        } else {
+            None
+        };
         Ok(Self {
+            skip,
             hidden,
             goal_input: intention.goal(),
             time_input: intention.time(),
@@ -78,21 +88,41 @@ impl Edn {
         self.encode_rows(&history[..T_H * EDN_IN], 1, s);
     }
 
+    /// Floats of one row's context: the encoder's last state, then the skip path's
+    /// increments when the model has one (they too are fixed by the history alone).
+    pub fn context_width(&self) -> usize {
+        self.hidden + self.skip.as_ref().map_or(0, |l| l.d_out)
+    }
+
     /// The contexts of `rows` histories stored one after another (`[rows, T_H, EDN_IN]`), left
-    /// in `s.context` (`[rows, hidden]`): one GRU pass whose products share each weight load
-    /// over the rows.
+    /// in `s.context` (`[rows, context_width]`): one GRU pass whose products share each
+    /// weight load over the rows.
     pub fn encode_rows(&self, histories: &[f32], rows: usize, s: &mut Scratch) {
         s.work.edn_encodes += rows as u64;
-        s.context.clear();
-        s.context.resize(rows * self.hidden, 0.0);
+        let histories = &histories[..rows * T_H * EDN_IN];
         s.context_rows = rows;
-        self.encoder.run(
-            &histories[..rows * T_H * EDN_IN],
-            rows,
-            T_H,
-            &mut s.context,
-            &mut s.gru,
-        );
+        let Some(skip) = &self.skip else {
+            s.context.clear();
+            s.context.resize(rows * self.hidden, 0.0);
+            self.encoder
+                .run(histories, rows, T_H, &mut s.context, &mut s.gru);
+            return;
+        };
+        s.state.clear();
+        s.state.resize(rows * self.hidden, 0.0);
+        self.encoder
+            .run(histories, rows, T_H, &mut s.state, &mut s.gru);
+        s.y1.resize(rows * skip.d_out, 0.0);
+        skip.forward(histories, rows, &mut s.y1);
+        s.context.clear();
+        for (h, y) in s
+            .state
+            .chunks_exact(self.hidden)
+            .zip(s.y1.chunks_exact(skip.d_out))
+        {
+            s.context.extend_from_slice(h);
+            s.context.extend_from_slice(y);
+        }
     }
 
     /// Decodes from the context in `s.context` toward `goal_m`; the current increment is the
@@ -219,8 +249,11 @@ impl Edn {
     ) {
         let n = rows.len().min(out.len());
         let hid = self.hidden;
+        let width = self.context_width();
         s.state.clear();
-        s.state.extend_from_slice(&s.context[..n * hid]);
+        for row in s.context.chunks_exact(width).take(n) {
+            s.state.extend_from_slice(&row[..hid]);
+        }
         let dense = self.dense2.d_out;
         let n_theta = 2 * dense + 2;
         let n1 = self.dense1.d_out;
@@ -230,6 +263,9 @@ impl Edn {
         s.decoder_out.resize(n * 2, 0.0);
         s.prev.clear();
         s.prev.extend(rows[..n].iter().map(|r| r.prev));
+        // The decoder's own running increment; `prev` (what it is fed back) adds the skip path.
+        s.chain.clear();
+        s.chain.extend_from_slice(&s.prev);
         if tau > 0 {
             s.jac.prepare(tau, hid, n1, dense);
             s.jacobian.clear();
@@ -283,16 +319,25 @@ impl Edn {
             if k < tau {
                 self.differentiate_step(k, rows[0].output.filter(|_| adapted), s);
             }
-            for ((prev, y), inc) in s
+            for (q, (((prev, chain), y), inc)) in s
                 .prev
                 .iter_mut()
+                .zip(&mut s.chain)
                 .zip(s.decoder_out.chunks_exact(2))
                 .zip(&mut *out)
+                .enumerate()
             {
-                *prev = [
-                    prev[0] + y[0] * RESIDUAL_SCALE,
-                    prev[1] + y[1] * RESIDUAL_SCALE,
+                *chain = [
+                    chain[0] + y[0] * RESIDUAL_SCALE,
+                    chain[1] + y[1] * RESIDUAL_SCALE,
                 ];
+                // The skip path is fixed by the history, so the Jacobian (of `chain`) holds.
+                *prev = if width > hid {
+                    let skip = &s.context[q * width + hid + 2 * k..];
+                    [chain[0] + skip[0], chain[1] + skip[1]]
+                } else {
+                    *chain
+                };
                 inc[2 * k] = prev[0];
                 inc[2 * k + 1] = prev[1];
             }
@@ -490,6 +535,17 @@ fn gru_tangent(
 /// A randomly initialised EDN and an input history, for tests of the decoder's derivatives.
 #[cfg(test)]
 pub(crate) fn random_edn(hidden: usize, dense: usize, seed: u64) -> (Edn, Vec<f32>) {
+    random_edn_with(hidden, dense, seed, false)
+}
+
+/// [`random_edn`], with a random skip path when `skip`.
+#[cfg(test)]
+pub(crate) fn random_edn_with(
+    hidden: usize,
+    dense: usize,
+    seed: u64,
+    skip: bool,
+) -> (Edn, Vec<f32>) {
     let mut state = seed
         .wrapping_mul(6364136223846793005)
         .wrapping_add(1442695040888963407);
@@ -521,11 +577,20 @@ pub(crate) fn random_edn(hidden: usize, dense: usize, seed: u64) -> (Edn, Vec<f3
         add(&mut w, format!("edn.{name}.weight"), vec![d_in, d_out]);
         add(&mut w, format!("edn.{name}.bias"), vec![d_out]);
     }
+    if skip {
+        add(
+            &mut w,
+            "edn.skip.weight".into(),
+            vec![T_H * EDN_IN, 2 * T_F],
+        );
+        add(&mut w, "edn.skip.bias".into(), vec![2 * T_F]);
+    }
     let edn = Edn::load(
         &mut w,
         hidden,
         dense,
         super::super::config::IntentionSignal::GoalTime,
+        skip,
     )
     .expect("a complete random EDN");
     // A vehicle at about 8 m/s: increments of 0.8 m along the path, small lateral ones.
@@ -586,7 +651,13 @@ mod tests {
     /// same order), each with its own goal, start and output layer; row 0's Jacobian too.
     #[test]
     fn rows_decoded_together_match_rows_decoded_alone() {
-        let (edn, base) = random_edn(8, 6, 5);
+        for skip in [false, true] {
+            rows_together_match_alone(skip);
+        }
+    }
+
+    fn rows_together_match_alone(skip: bool) {
+        let (edn, base) = random_edn_with(8, 6, 5, skip);
         let rows = 7;
         let histories: Vec<Vec<f32>> = (0..rows)
             .map(|r| {
@@ -642,7 +713,34 @@ mod tests {
 
     #[test]
     fn the_first_steps_jacobian_matches_finite_differences() {
-        let (edn, history) = random_edn(8, 6, 3);
+        for skip in [false, true] {
+            jacobian_matches_finite_differences(skip);
+        }
+    }
+
+    /// The skip path adds to every increment what the history alone fixes.
+    #[test]
+    fn the_skip_path_adds_a_linear_map_of_the_history() {
+        let (plain, history) = random_edn_with(8, 6, 7, false);
+        let (with, _) = random_edn_with(8, 6, 7, true);
+        let skip = with.skip.clone().expect("a skip path");
+        let mut linear = [0.0f32; 2 * T_F];
+        skip.forward(&history, 1, &mut linear);
+        let mut s = Scratch::default();
+        let (mut a, mut b) = ([0.0; 2 * T_F], [0.0; 2 * T_F]);
+        plain.encode(&history, &mut s);
+        plain.decode(&history, 10.0, &mut s, &mut a);
+        with.encode(&history, &mut s);
+        assert_eq!(s.context().len(), 8 + 2 * T_F);
+        with.decode(&history, 10.0, &mut s, &mut b);
+        // The same weights otherwise (the skip's are drawn last): the first step differs by
+        // the skip's first increment exactly as far as the decoder is concerned.
+        assert!((b[0] - a[0] - linear[0]).abs() < 1e-5 && (b[1] - a[1] - linear[1]).abs() < 1e-5);
+        assert!(a.iter().zip(&b).any(|(x, y)| x != y));
+    }
+
+    fn jacobian_matches_finite_differences(skip: bool) {
+        let (edn, history) = random_edn_with(8, 6, 3, skip);
         let mut theta = edn.output_parameters();
         // Away from the trained point, so the feedback through the decoder is exercised.
         theta

@@ -470,7 +470,7 @@ pub struct Scratch {
     state: Vec<f32>,
     y1: Vec<f32>,
     y2: Vec<f32>,
-    /// Rows of `context` (each `hidden` wide), and the buffer [`Scratch::select_contexts`]
+    /// Rows of `context` (each [`Edn::context_width`] wide), and the buffer [`Scratch::select_contexts`]
     /// builds them in.
     context_rows: usize,
     selected: Vec<f32>,
@@ -478,6 +478,7 @@ pub struct Scratch {
     decoder_in: Vec<f32>,
     decoder_out: Vec<f32>,
     prev: Vec<[f32; 2]>,
+    chain: Vec<[f32; 2]>,
     jac: edn::JacobianScratch,
     /// The Jacobian of [`Edn::decode_with_jacobian`]'s last call.
     pub jacobian: Vec<f32>,
