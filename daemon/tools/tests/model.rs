@@ -10,7 +10,7 @@ use hatn_model::burn::optim::AdamConfig;
 use hatn_model::config::IntentionSignal;
 use hatn_model::dataset::Sample;
 use hatn_model::features::{edn_input, sgn_input};
-use hatn_model::train::{Quiet, edn_step, fit_skip, sgn_step, train, train_from};
+use hatn_model::train::{EpochLog, Quiet, edn_step, fit_skip, sgn_step, train, train_from};
 use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
 
 /// burn's device seed is one generator per device for the whole process, so tests that
@@ -178,20 +178,23 @@ fn an_sgn_taken_from_another_model_is_kept() {
     source.save(dir.path()).expect("saving");
     let mut cfg = source.config.clone();
     cfg.train.seed = 22;
+    let from_source = |cfg: &HatnConfig, log: &mut dyn FnMut(&EpochLog) -> anyhow::Result<()>| {
+        train_from(
+            cfg,
+            &d,
+            &d,
+            CpuBackend::Flex,
+            Some(dir.path()),
+            &mut Quiet,
+            log,
+        )
+    };
     let log = std::cell::Cell::new(0);
-    let model = train_from(
-        &cfg,
-        &d,
-        &d,
-        CpuBackend::Flex,
-        Some(dir.path()),
-        &mut Quiet,
-        &mut |l| {
-            assert_ne!(l.stage, "sgn", "the SGN trained");
-            log.set(log.get() + 1);
-            Ok(())
-        },
-    )
+    let model = from_source(&cfg, &mut |l| {
+        assert_ne!(l.stage, "sgn", "the SGN trained");
+        log.set(log.get() + 1);
+        Ok(())
+    })
     .expect("training the EDN only");
     assert!(log.get() > 0);
     let sgn = |m: &Hatn| {
@@ -200,16 +203,7 @@ fn an_sgn_taken_from_another_model_is_kept() {
     };
     assert_eq!(sgn(&model), sgn(&source));
     cfg.sgn.rnn_hidden += 1;
-    let refused = train_from(
-        &cfg,
-        &d,
-        &d,
-        CpuBackend::Flex,
-        Some(dir.path()),
-        &mut Quiet,
-        &mut |_| Ok(()),
-    );
-    match refused {
+    match from_source(&cfg, &mut |_| Ok(())) {
         Ok(_) => panic!("an SGN of another size was taken"),
         Err(e) => assert!(format!("{e:#}").contains("other settings"), "{e:#}"),
     }
