@@ -101,7 +101,11 @@ impl Polyline {
             let last = s.last().copied().unwrap_or(s0);
             s.push(last + w[0].distance(w[1]));
         }
-        let seg_normal = |i: usize| (points[i + 1] - points[i]).normalize().perp();
+        let tangents: Vec<DVec2> = points
+            .windows(2)
+            .map(|w| (w[1] - w[0]).normalize())
+            .collect();
+        let seg_normal = |i: usize| tangents[i].perp();
         let n = points.len();
         let mut normals = Vec::with_capacity(n);
         normals.push(seg_normal(0));
@@ -116,10 +120,6 @@ impl Polyline {
         }
         normals.push(seg_normal(n - 2));
         let chunks = chunk_bounds(&points);
-        let tangents: Vec<DVec2> = points
-            .windows(2)
-            .map(|w| (w[1] - w[0]).normalize())
-            .collect();
         let headings = tangents.iter().map(|t| t.y.atan2(t.x)).collect();
         Some(Self {
             points,
@@ -231,11 +231,11 @@ impl Polyline {
     pub fn to_cartesian(&self, f: Frenet) -> DVec2 {
         let last = self.points.len() - 1;
         if f.s < self.s[0] {
-            let t = (self.points[1] - self.points[0]).normalize();
+            let t = self.tangents[0];
             return self.points[0] + t * (f.s - self.s[0]) + t.perp() * f.d;
         }
         if f.s > self.s[last] {
-            let t = (self.points[last] - self.points[last - 1]).normalize();
+            let t = self.tangents[last - 1];
             return self.points[last] + t * (f.s - self.s[last]) + t.perp() * f.d;
         }
         let i = self.segment_at(f.s);
@@ -357,7 +357,7 @@ impl Polyline {
         }
         // Beyond either end, the straight extension of the end segment.
         let last = self.points.len() - 1;
-        let t0 = (self.points[1] - self.points[0]).normalize();
+        let t0 = self.tangents[0];
         let a = (p - self.points[0]).dot(t0);
         if a < 0.0 && first_vertex == 0 {
             consider(
@@ -368,7 +368,7 @@ impl Polyline {
                 },
             );
         }
-        let t1 = (self.points[last] - self.points[last - 1]).normalize();
+        let t1 = self.tangents[last - 1];
         let b = (p - self.points[last]).dot(t1);
         if b > 0.0 && last_vertex >= last {
             consider(
@@ -695,7 +695,7 @@ mod tests {
             }
         }
         let last = p.points.len() - 1;
-        let t0 = (p.points[1] - p.points[0]).normalize();
+        let t0 = p.tangents[0];
         let a = (q - p.points[0]).dot(t0);
         if a < 0.0 && first == 0 {
             consider(Frenet {
@@ -703,7 +703,7 @@ mod tests {
                 d: (q - p.points[0]).dot(t0.perp()),
             });
         }
-        let t1 = (p.points[last] - p.points[last - 1]).normalize();
+        let t1 = p.tangents[last - 1];
         let b = (q - p.points[last]).dot(t1);
         if b > 0.0 && last_vertex >= last {
             consider(Frenet {

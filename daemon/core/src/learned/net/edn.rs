@@ -250,6 +250,7 @@ impl Edn {
         let n = rows.len().min(out.len());
         let hid = self.hidden;
         let width = self.context_width();
+        let with_skip = width > hid;
         s.state.clear();
         for row in s.context.chunks_exact(width).take(n) {
             s.state.extend_from_slice(&row[..hid]);
@@ -332,7 +333,7 @@ impl Edn {
                     chain[1] + y[1] * RESIDUAL_SCALE,
                 ];
                 // The skip path is fixed by the history, so the Jacobian (of `chain`) holds.
-                *prev = if width > hid {
+                *prev = if with_skip {
                     let skip = &s.context[q * width + hid + 2 * k..];
                     [chain[0] + skip[0], chain[1] + skip[1]]
                 } else {
