@@ -6,9 +6,8 @@
 //!
 //! cargo run --release -p hatn-core --example frenet_diag -- MAP.osm FIT_DIR_OR_FILES... -- EVAL...
 //!
-//! Experiments, by environment: `WIDTHS=1` prints every road lanelet's width; `LANE_COPIES=D`
-//! (with `LANE_MIN_W=W`, default 6) gives every path whose lanelets are on average at least W
-//! metres wide two parallel copies at +-D metres, as if those lanelets held two lanes each.
+//! `WIDTHS=1` (environment) prints every road lanelet's width. (The lanes of two-lane
+//! lanelets, once an experiment here, are now paths of the map: `map::paths`.)
 
 // A diagnostic that walks several parallel arrays by index.
 #![allow(clippy::needless_range_loop)]
@@ -30,23 +29,20 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .position(|a| a == "--")
         .ok_or_else(|| anyhow::anyhow!("usage: MAP FIT... -- EVAL... [-- EVAL_MAP]"))?;
-    let mut map = Map::load(&PathBuf::from(&args[0]))?;
+    let map = Map::load(&PathBuf::from(&args[0]))?;
     let fit: Vec<PathBuf> = args[1..sep].iter().map(PathBuf::from).collect();
     let rest = &args[sep + 1..];
     let (eval, eval_map) = match rest.iter().position(|a| a == "--") {
-        Some(i) => (
-            &rest[..i],
-            Some(with_lane_copies(Map::load(&PathBuf::from(&rest[i + 1]))?)),
-        ),
+        Some(i) => (&rest[..i], Some(Map::load(&PathBuf::from(&rest[i + 1]))?)),
         None => (rest, None),
     };
     let eval: Vec<PathBuf> = eval.iter().map(PathBuf::from).collect();
-    map = with_lane_copies(map);
     let opts = ReadOptions::default();
     let fit_recs = read_recordings(&fit, &opts)?;
     let emap = eval_map.as_ref().unwrap_or(&map);
     let models = fit_ridge(&map, &fit_recs, 1)?;
     let oracle = fit_oracle(&fit_recs)?;
+    let ridge_path = models.ridge_path();
     let recs = read_recordings(&eval, &opts)?;
 
     let mut max_k = 0.0f64;
@@ -216,8 +212,7 @@ fn main() -> anyhow::Result<()> {
             let Some(pp) = RidgePlain::predict(&models.plain.model, track, w.current) else {
                 continue;
             };
-            let Some(pf) = RidgePath::predict(&models.path.model, emap, track, route, w.current)
-            else {
+            let Some(pf) = RidgePath::predict(&ridge_path, emap, track, route, w.current) else {
                 continue;
             };
             // The true future through the Frenet frame: what a perfect ridge_path would give.
@@ -460,56 +455,4 @@ fn lanelet_width(l: &hatn_core::map::Lanelet) -> f64 {
     let c = l.centerline[l.centerline.len() / 2];
     let to = |bound: &[DVec2]| Polyline::new(bound).map_or(0.0, |b| b.project(c).d.abs());
     to(&l.left) + to(&l.right)
-}
-
-/// Experiment (env LANE_COPIES=offset): every path whose lanelets are all at least 6 m wide
-/// gets two parallel copies at +-offset, as if its lanelets held two lanes.
-fn with_lane_copies(mut map: Map) -> Map {
-    let Some(off) = std::env::var("LANE_COPIES")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-    else {
-        return map;
-    };
-    use hatn_core::frenet::Polyline;
-    let n = map.reference_paths.len();
-    let mut added = 0;
-    for i in 0..n {
-        let p = map.reference_paths[i].clone();
-        let min_w: f64 = std::env::var("LANE_MIN_W")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(6.0);
-        let mean_w = p
-            .lanelets
-            .iter()
-            .map(|&l| lanelet_width(&map.lanelets[l]))
-            .sum::<f64>()
-            / p.lanelets.len().max(1) as f64;
-        if mean_w < min_w {
-            continue;
-        }
-        for side in [-1.0, 1.0] {
-            let pts: Vec<DVec2> = p
-                .line
-                .arc_lengths()
-                .iter()
-                .map(|&s| p.line.to_cartesian(Frenet { s, d: side * off }))
-                .collect();
-            let Some(line) = Polyline::starting_at(&pts, p.line.start()) else {
-                continue;
-            };
-            let mut q = p.clone();
-            q.id = map.reference_paths.len() as u32;
-            q.line = line;
-            for &l in &q.lanelets {
-                map.paths_by_lanelet[l].push(q.id);
-            }
-            map.conflicts_by_path.push(Vec::new());
-            map.reference_paths.push(q);
-            added += 1;
-        }
-    }
-    println!("lane copies: {added} paths added at +-{off} m");
-    map
 }

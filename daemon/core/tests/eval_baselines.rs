@@ -5,9 +5,11 @@
 use std::collections::HashMap;
 
 use glam::DVec2;
-use hatn_core::baselines::{RidgePath, RidgePlain, constant_velocity_observed};
+use hatn_core::baselines::{RidgePath, RidgePathModels, RidgePlain, constant_velocity_observed};
 use hatn_core::data::{Recording, Track, TrackPoint, windows};
-use hatn_core::eval::{EvalAccumulator, EvalConfig, Method, evaluate_recording, future};
+use hatn_core::eval::{
+    EvalAccumulator, EvalConfig, Method, PathRow, evaluate_recording, fit_ridge_path, future,
+};
 use hatn_core::frenet::{Frenet, Polyline};
 use hatn_core::map::{Map, PathId, ReferencePath};
 use hatn_core::scene::routes::project_track;
@@ -84,7 +86,9 @@ fn map_with(paths: Vec<Polyline>) -> Map {
                 line,
                 lanelet_s: Vec::new(),
                 stop_line_s: Vec::new(),
+                full_stop_s: Vec::new(),
                 max_offset_from_centreline_m: 0.0,
+                lane_offset_m: 0.0,
             })
             .collect(),
         conflict_points: Vec::new(),
@@ -251,9 +255,119 @@ fn ridge_path_recovers_constant_speed_along_a_curve() {
         path: 0,
         frenet: project_track(&map.path(0).line, &t.points).into(),
     };
-    let pred = RidgePath::predict(&fit.model, &map, &t, &route, 10).unwrap();
+    let models = RidgePathModels {
+        motion: fit.model,
+        stop: None,
+    };
+    let pred = RidgePath::predict(&models, &map, &t, &route, 10).unwrap();
     for (k, q) in pred.iter().enumerate() {
         let d = q.distance(t.points[11 + k].pos);
         assert!(d < 2e-2, "step {k}: off by {d}");
     }
+}
+
+/// A car along the x axis at `v0` from `s0`, braking at `decel` just in time to halt at
+/// x = `stop` and standing there: what drivers do at a full stop.
+fn halting(id: u32, s0: f64, v0: f64, decel: f64, stop: f64, n: i64) -> Track {
+    let (mut s, mut v) = (s0, v0);
+    let mut points = Vec::new();
+    for f in 0..n {
+        points.push(TrackPoint {
+            frame: f,
+            timestamp_ms: f * 100,
+            pos: DVec2::new(s, 0.0),
+            vel: DVec2::new(v, 0.0),
+            yaw: 0.0,
+        });
+        let brake = stop - s <= v * v / (2.0 * decel) + 1e-9;
+        let a = if brake { -decel } else { 0.0 };
+        let v_next = (v + a * 0.1).max(0.0);
+        s += 0.5 * (v + v_next) * 0.1;
+        v = v_next;
+    }
+    car(id, points)
+}
+
+#[test]
+fn ridge_path_learns_where_traffic_halts_and_ignores_maps_without_full_stops() {
+    let line = Polyline::new(&[DVec2::new(-100.0, 0.0), DVec2::new(300.0, 0.0)]).unwrap();
+    let mut map = map_with(vec![line]);
+    map.reference_paths[0].stop_line_s = vec![100.0];
+    map.reference_paths[0].full_stop_s = vec![100.0];
+    let mut rng = Lcg(11);
+    let tracks: Vec<Track> = (0..40)
+        .map(|i| {
+            halting(
+                i,
+                rng.range(-60.0, 20.0),
+                rng.range(6.0, 12.0),
+                2.0,
+                100.0,
+                160,
+            )
+        })
+        .collect();
+    let routes: Vec<TrackPath> = tracks
+        .iter()
+        .map(|t| TrackPath {
+            path: 0,
+            frenet: project_track(&map.path(0).line, &t.points).into(),
+        })
+        .collect();
+    let rows_of = |range: std::ops::Range<usize>| {
+        range
+            .flat_map(|i| {
+                let (track, route) = (&tracks[i], &routes[i]);
+                ((T_H - 1)..(track.points.len() - T_F))
+                    .step_by(3)
+                    .map(move |current| PathRow {
+                        track,
+                        route,
+                        current,
+                        validation: i % 4 == 0,
+                    })
+            })
+            .collect::<Vec<_>>()
+    };
+    let (motion, stop) = fit_ridge_path(&map, &rows_of(0..30)).unwrap();
+    let with = RidgePathModels {
+        motion: motion.model.clone(),
+        stop: Some(stop.expect("rows on a path with a full stop").model),
+    };
+    let without = RidgePathModels {
+        motion: motion.model,
+        stop: None,
+    };
+    let ade = |models: &RidgePathModels, map: &Map| {
+        let rows = rows_of(30..40);
+        let mut sum = 0.0;
+        for r in &rows {
+            let pred = RidgePath::predict(models, map, r.track, r.route, r.current).unwrap();
+            let truth = future(
+                r.track,
+                hatn_core::data::Window {
+                    track: 0,
+                    current: r.current,
+                },
+            )
+            .unwrap();
+            sum += pred
+                .iter()
+                .zip(&truth)
+                .map(|(p, q)| p.distance(*q))
+                .sum::<f64>()
+                / T_F as f64;
+        }
+        sum / rows.len() as f64
+    };
+    // The history shows braking once it has begun; the line says when it will (here 0.315
+    // against 0.347 m over every window, standing ones included).
+    let (ade_with, ade_without) = (ade(&with, &map), ade(&without, &map));
+    assert!(
+        ade_with < 0.95 * ade_without,
+        "with the stop line {ade_with} m, without {ade_without} m"
+    );
+    // A map that draws no full stop (a roundabout's yield lines) gets the motion model alone.
+    map.reference_paths[0].full_stop_s.clear();
+    assert_eq!(ade(&with, &map), ade_without);
 }

@@ -26,8 +26,10 @@ fn path(id: PathId, pts: &[DVec2], stop_line_s: Vec<f64>) -> ReferencePath {
         lanelets: Vec::new(),
         line: Polyline::resampled(pts, 1.0).unwrap(),
         lanelet_s: Vec::new(),
+        full_stop_s: stop_line_s.clone(),
         stop_line_s,
         max_offset_from_centreline_m: 0.0,
+        lane_offset_m: 0.0,
     }
 }
 

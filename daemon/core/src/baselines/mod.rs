@@ -14,6 +14,6 @@ pub mod ridge;
 
 pub use cv::{constant_velocity, constant_velocity_observed};
 pub use idm::{FsmRule, IdmParams, fsm, idm};
-pub use ridge::{RidgeFit, RidgeModels, RidgePath, RidgePlain};
+pub use ridge::{RidgeFit, RidgeModels, RidgePath, RidgePathModels, RidgePlain};
 
 pub use crate::Trajectory;

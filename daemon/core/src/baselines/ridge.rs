@@ -6,7 +6,11 @@
 //! - `ridge_path` ([`RidgePath`]): along the vehicle's reference path, inputs are the 9 past
 //!   increments of s and of d, the current d, the 10 past speeds along the path and the current
 //!   heading relative to it (30 features); outputs the 30 future increments of s and d, summed up
-//!   and mapped back to x, y.
+//!   and mapped back to x, y. On paths with full stops (stop lines where traffic halts, not
+//!   yield lines) a correction from 5 stop-line features (how near the next and the last one
+//!   are, the braking the next one asks for) is added, fitted after the motion model on what it
+//!   leaves: so a map without full stops gets the motion model alone, and what MA's all-way
+//!   stop taught is not applied at a roundabout's yield lines.
 //!
 //! Features are standardised, the intercept is not penalised, and the normal equations
 //! `(XᵀX + λ n I) W = XᵀY` are solved by Cholesky in f64 from accumulated moments, so fitting
@@ -21,7 +25,7 @@ use super::Trajectory;
 use super::linalg::{NotPositiveDefinite, cholesky, cholesky_solve};
 use crate::data::Track;
 use crate::frenet::{Frenet, Polyline};
-use crate::map::Map;
+use crate::map::{Map, ReferencePath};
 use crate::scene::TrackPath;
 use crate::scene::interaction::along_path;
 use crate::scene::motion::velocity;
@@ -230,6 +234,11 @@ impl RidgeTrainer {
         }
     }
 
+    /// Whether no row was added.
+    pub fn is_empty(&self) -> bool {
+        self.train.samples() == 0 && self.val_x.is_empty()
+    }
+
     pub fn add(&mut self, x: &[f64], y: &[f64], validation: bool) {
         if validation {
             self.val_x.extend_from_slice(x);
@@ -355,6 +364,44 @@ impl RidgePlain {
     }
 }
 
+/// Stop lines farther ahead or behind than this are not seen.
+const STOP_RANGE_M: f64 = 40.0;
+pub const STOP_FEATURES: usize = 5;
+
+/// What the path's full stops (not its yield lines) say at arc length `s` and speed
+/// `speed`: of the next one within [`STOP_RANGE_M`], that it is there, its nearness (1 at
+/// the line, 0 at the range) and the braking (m/s², at most 10) that stopping at it would
+/// take; of the last one passed within the range, that it is there and its nearness. All 0
+/// out of range.
+fn stop_line_features(path: &ReferencePath, s: f64, speed: f64) -> [f64; STOP_FEATURES] {
+    let mut out = [0.0; STOP_FEATURES];
+    let stops = &path.full_stop_s;
+    if let Some(gap) = stops.iter().find(|&&x| x >= s).map(|stop| stop - s)
+        && gap < STOP_RANGE_M
+    {
+        out[0] = 1.0;
+        out[1] = 1.0 - gap / STOP_RANGE_M;
+        out[2] = (speed.max(0.0).powi(2) / (2.0 * gap.max(1.0))).min(10.0);
+    }
+    if let Some(past) = stops.iter().rev().find(|&&x| x < s).map(|x| s - x)
+        && past < STOP_RANGE_M
+    {
+        out[3] = 1.0;
+        out[4] = 1.0 - past / STOP_RANGE_M;
+    }
+    out
+}
+
+/// ridge_path's two fitted parts: the motion model on every path, and the stop-line
+/// correction, fitted after it on its residuals and applied on paths with full stops only, so
+/// that on a map without them (or one that does not draw them) ridge_path is the motion model
+/// alone, exactly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RidgePathModels {
+    pub motion: LinearModel,
+    pub stop: Option<LinearModel>,
+}
+
 /// The Frenet linear model along the reference path (see the module docs).
 pub struct RidgePath;
 
@@ -405,14 +452,59 @@ impl RidgePath {
         )
     }
 
+    /// The stop-line features at window `current` (see [`stop_line_features`]); `None` on a
+    /// path without full stops.
+    pub fn stop_features(
+        map: &Map,
+        track: &Track,
+        route: &TrackPath,
+        current: usize,
+    ) -> Option<[f64; STOP_FEATURES]> {
+        let path = map.path(route.path);
+        if path.full_stop_s.is_empty() {
+            return None;
+        }
+        let f = *route.frenet.get(current)?;
+        let p = track.points.get(current)?;
+        let (speed, _) = along_path(map, route.path, f, velocity(track, current), p.yaw);
+        Some(stop_line_features(path, f.s, speed))
+    }
+
+    /// A trainer for the stop-line correction, fitted on what the motion model leaves.
+    pub fn stop_trainer() -> RidgeTrainer {
+        RidgeTrainer::new(STOP_FEATURES, Self::TARGETS, mean_cumulative_displacement)
+    }
+
+    /// The predicted increments: the motion model's, plus the stop-line correction where the
+    /// path has full stops and one was fitted.
+    pub fn increments(
+        models: &RidgePathModels,
+        map: &Map,
+        track: &Track,
+        route: &TrackPath,
+        current: usize,
+    ) -> Option<Vec<f64>> {
+        let mut y = models
+            .motion
+            .predict(&Self::features(map, track, route, current)?);
+        if let Some(stop) = &models.stop
+            && let Some(z) = Self::stop_features(map, track, route, current)
+        {
+            for (a, b) in y.iter_mut().zip(stop.predict(&z)) {
+                *a += b;
+            }
+        }
+        Some(y)
+    }
+
     pub fn predict(
-        model: &LinearModel,
+        models: &RidgePathModels,
         map: &Map,
         track: &Track,
         route: &TrackPath,
         current: usize,
     ) -> Option<Trajectory> {
-        let y = model.predict(&Self::features(map, track, route, current)?);
+        let y = Self::increments(models, map, track, route, current)?;
         let line: &Polyline = &map.path(route.path).line;
         let mut f: Frenet = route.frenet[current];
         Some(std::array::from_fn(|k| {
@@ -445,6 +537,17 @@ fn driven(line: &Polyline, a: Frenet, b: Frenet) -> f64 {
 pub struct RidgeModels {
     pub plain: RidgeFit,
     pub path: RidgeFit,
+    /// The stop-line correction of ridge_path; `None` where no fit path has full stops.
+    pub path_stop: Option<RidgeFit>,
+}
+
+impl RidgeModels {
+    pub fn ridge_path(&self) -> RidgePathModels {
+        RidgePathModels {
+            motion: self.path.model.clone(),
+            stop: self.path_stop.as_ref().map(|f| f.model.clone()),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -161,12 +161,15 @@ impl<'m> Assigner<'m> {
         };
         let headings = motion_headings(track);
         let (candidates, certain) = self.candidates(track);
+        let on_certain_route = |path: &ReferencePath| {
+            certain.is_some_and(|c| self.map.path(c).lanelets == path.lanelets)
+        };
         candidates
             .into_iter()
             .filter_map(|id| {
                 let path = self.map.path(id);
                 let start = self.start_range(path, first.pos);
-                self.fit(path, track, &headings, start, certain == Some(id))
+                self.fit(path, track, &headings, start, on_certain_route(path))
             })
             .min_by(|a, b| score(a).total_cmp(&score(b)))
     }
@@ -185,11 +188,14 @@ impl<'m> Assigner<'m> {
             .rev()
             .map(|p| self.paths_at(p.pos))
             .find(|v| !v.is_empty());
+        // The lanes of a two-lane path are one route: they share its lanelets.
         let certain = match (&start, &end) {
             (Some(a), Some(b)) => {
                 let mut both = a.iter().filter(|p| b.binary_search(p).is_ok());
-                match (both.next(), both.next()) {
-                    (Some(&only), None) => Some(only),
+                let first = both.next().copied();
+                let lanelets = |id: PathId| &self.map.path(id).lanelets;
+                match first {
+                    Some(only) if both.all(|&p| lanelets(p) == lanelets(only)) => Some(only),
                     _ => None,
                 }
             }
@@ -409,7 +415,7 @@ fn path_length(track: &Track) -> f64 {
 mod tests {
     use super::*;
     use crate::data::TrackPoint;
-    use crate::data::test_map::{crossing, osm, v};
+    use crate::data::test_map::{crossing, osm, osm_with_widths, v};
     use hatn_types::AgentKind;
 
     /// A track through `pts`, one point per frame, heading along its motion.
@@ -467,6 +473,50 @@ mod tests {
         let a = assign(&map, &north, &opts).unwrap();
         assert!(first_lanelet_start(&map, &a).distance(v(1000.0, 960.0)) < 0.1);
         assert!((a.mean_abs_d - 1.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn each_lane_of_a_two_lane_road_is_a_path_of_its_own() {
+        // A 7 m wide west-east road (two lanes the map does not draw) crossed by a 3.5 m one.
+        let text = osm_with_widths(&[
+            (
+                vec![v(960.0, 1000.0), v(1000.0, 1000.0), v(1040.0, 1000.0)],
+                7.0,
+            ),
+            (
+                vec![v(1000.0, 960.0), v(1000.0, 995.0), v(1000.0, 1040.0)],
+                3.5,
+            ),
+        ]);
+        let map = Map::from_osm_str("wide", &text).unwrap();
+        let east: Vec<&ReferencePath> = map
+            .reference_paths
+            .iter()
+            .filter(|p| p.line.tangent_at(1.0).x > 0.9)
+            .collect();
+        assert_eq!(map.reference_paths.len(), 4);
+        let mut offsets: Vec<f64> = east.iter().map(|p| p.lane_offset_m).collect();
+        offsets.sort_by(f64::total_cmp);
+        for (got, want) in offsets.iter().zip([-1.75, 0.0, 1.75]) {
+            assert!((got - want).abs() < 1e-6, "{offsets:?}");
+        }
+        for lane in &east {
+            // Parallel to the centreline, over the same lanelets, and crossing the other road.
+            assert_eq!(lane.lanelets, east[0].lanelets);
+            let p = lane.line.point_at(20.0);
+            assert!((p.y - (1000.0 + lane.lane_offset_m)).abs() < 1e-6, "{p}");
+            assert!((lane.lanelet_s[1].0 - 40.0).abs() < 0.01);
+            assert_eq!(map.conflicts_on(lane.id).count(), 1);
+        }
+        // A car keeping to the right-hand lane gets that lane, one on the centreline the path.
+        let opts = AssignOptions::default();
+        for (y, offset) in [(998.3, -1.75), (1000.1, 0.0)] {
+            let car = track(&line(v(961.0, y), v(1035.0, y), 80));
+            let a = assign(&map, &car, &opts).unwrap();
+            let got = map.path(a.path).lane_offset_m;
+            assert!((got - offset).abs() < 1e-6, "at y {y}: {got}");
+            assert!(a.mean_abs_d < 0.1, "{}", a.mean_abs_d);
+        }
     }
 
     #[test]

@@ -11,6 +11,12 @@ use crate::map::projection::Projector;
 /// OSM text of roads given as centreline polylines, one 3.5 m wide lanelet per segment,
 /// consecutive lanelets sharing their end nodes.
 pub fn osm(roads: &[Vec<DVec2>]) -> String {
+    let wide: Vec<(Vec<DVec2>, f64)> = roads.iter().map(|r| (r.clone(), 3.5)).collect();
+    osm_with_widths(&wide)
+}
+
+/// [`osm`] with each road's lanelet width given.
+pub fn osm_with_widths(roads: &[(Vec<DVec2>, f64)]) -> String {
     let proj = Projector::default();
     let (mut nodes, mut ways, mut rels) = (String::new(), String::new(), String::new());
     let mut next_id = 1i64;
@@ -18,13 +24,13 @@ pub fn osm(roads: &[Vec<DVec2>]) -> String {
         next_id += 1;
         next_id
     };
-    for road in roads {
+    for (road, width) in roads {
         let mut ends = Vec::new();
         for (i, &p) in road.iter().enumerate() {
             let dir_in = (i > 0).then(|| (p - road[i - 1]).normalize());
             let dir_out = road.get(i + 1).map(|&q| (q - p).normalize());
             let dir = (dir_in.unwrap_or(DVec2::ZERO) + dir_out.unwrap_or(DVec2::ZERO)).normalize();
-            let n = dir.perp() * 1.75;
+            let n = dir.perp() * (0.5 * width);
             let mut node = |q: DVec2| {
                 let k = id();
                 let (lat, lon) = proj.inverse(q);

@@ -1,9 +1,9 @@
 //! Offline route assignment of recordings, and fitting the linear baselines on them.
 
 use crate::baselines::ridge::validation_split;
-use crate::baselines::{RidgeModels, RidgePath, RidgePlain};
+use crate::baselines::{RidgeFit, RidgeModels, RidgePath, RidgePlain};
 use crate::data::assign::{AssignOptions, assign};
-use crate::data::{Recording, windows};
+use crate::data::{Recording, Track, windows};
 use crate::frenet::Frenet;
 use crate::map::{Map, PathId};
 use crate::scene::TrackPath;
@@ -30,18 +30,23 @@ pub fn fit_ridge(
         .map(|r| (r.first_frame(), r.last_frame()))
         .collect();
     let split = validation_split(recordings.len(), &frames);
-    let mut plain = RidgePlain::trainer();
-    let mut path = RidgePath::trainer();
-    for (rec, (all_val, from_frame)) in recordings.iter().zip(split) {
-        let routes: Vec<Option<TrackPath>> = assign_recording(map, rec)
-            .into_iter()
-            .map(|a| {
-                a.map(|(path, frenet)| TrackPath {
-                    path,
-                    frenet: frenet.into(),
+    let routes: Vec<Vec<Option<TrackPath>>> = recordings
+        .iter()
+        .map(|rec| {
+            assign_recording(map, rec)
+                .into_iter()
+                .map(|a| {
+                    a.map(|(path, frenet)| TrackPath {
+                        path,
+                        frenet: frenet.into(),
+                    })
                 })
-            })
-            .collect();
+                .collect()
+        })
+        .collect();
+    let mut plain = RidgePlain::trainer();
+    let mut path_rows = Vec::new();
+    for ((rec, &(all_val, from_frame)), routes) in recordings.iter().zip(&split).zip(&routes) {
         for w in windows(rec, stride) {
             let track = &rec.tracks[w.track];
             let frame = track.points[w.current].frame;
@@ -52,21 +57,71 @@ pub fn fit_ridge(
             ) {
                 plain.add(&x, &y, val);
             }
-            if let Some(route) = &routes[w.track]
-                && let (Some(x), Some(y)) = (
-                    RidgePath::features(map, track, route, w.current),
-                    RidgePath::targets(map, route, w.current),
-                )
-            {
-                path.add(&x, &y, val);
+            if let Some(route) = &routes[w.track] {
+                path_rows.push(PathRow {
+                    track,
+                    route,
+                    current: w.current,
+                    validation: val,
+                });
             }
         }
     }
     let plain = plain
         .finish()
         .map_err(|e| anyhow::anyhow!("fitting ridge: {e}"))?;
-    let path = path
+    let (path, path_stop) = fit_ridge_path(map, &path_rows)?;
+    Ok(RidgeModels {
+        plain,
+        path,
+        path_stop,
+    })
+}
+
+/// One window for ridge_path: a track on its route at frame index `current`.
+pub struct PathRow<'a> {
+    pub track: &'a Track,
+    pub route: &'a TrackPath,
+    pub current: usize,
+    pub validation: bool,
+}
+
+/// Fits ridge_path's motion model on `rows`, then its stop-line correction on what the motion
+/// model leaves at rows on paths with full stops (`None` without any such row).
+pub fn fit_ridge_path(
+    map: &Map,
+    rows: &[PathRow<'_>],
+) -> anyhow::Result<(RidgeFit, Option<RidgeFit>)> {
+    let mut motion = RidgePath::trainer();
+    for r in rows {
+        if let (Some(x), Some(y)) = (
+            RidgePath::features(map, r.track, r.route, r.current),
+            RidgePath::targets(map, r.route, r.current),
+        ) {
+            motion.add(&x, &y, r.validation);
+        }
+    }
+    let motion = motion
         .finish()
         .map_err(|e| anyhow::anyhow!("fitting ridge_path: {e}"))?;
-    Ok(RidgeModels { plain, path })
+    let mut stop = RidgePath::stop_trainer();
+    for r in rows {
+        if let (Some(x), Some(z), Some(mut y)) = (
+            RidgePath::features(map, r.track, r.route, r.current),
+            RidgePath::stop_features(map, r.track, r.route, r.current),
+            RidgePath::targets(map, r.route, r.current),
+        ) {
+            for (t, p) in y.iter_mut().zip(motion.model.predict(&x)) {
+                *t -= p;
+            }
+            stop.add(&z, &y, r.validation);
+        }
+    }
+    if stop.is_empty() {
+        return Ok((motion, None));
+    }
+    let stop = stop
+        .finish()
+        .map_err(|e| anyhow::anyhow!("fitting ridge_path's stop lines: {e}"))?;
+    Ok((motion, Some(stop)))
 }

@@ -27,7 +27,7 @@ use crate::scene::motion::velocity;
 use crate::scene::routes::{RouteInference, observations};
 use crate::scene::{EgoScene, RouteMode, Routing, SceneConfig, SemanticGraph, build_scene};
 
-pub use fit::{assign_recording, fit_ridge};
+pub use fit::{PathRow, assign_recording, fit_ridge, fit_ridge_path};
 pub use metrics::{ErrorAccumulator, ErrorSummary};
 pub use report::EvalReport;
 
@@ -306,6 +306,7 @@ pub fn evaluate_recording_with(
     let rec = routing.rec;
     let map = routing.map;
     let mut route_scratch = RouteInference::default();
+    let ridge_path = ridge.map(RidgeModels::ridge_path);
     for w in windows(rec, cfg.stride) {
         let Some((oracle_path, _)) = assigned.get(w.track).and_then(|a| a.as_ref()) else {
             acc.skipped_unassigned += 1;
@@ -371,9 +372,9 @@ pub fn evaluate_recording_with(
             &fsm(map, rec, &scene, &cfg.idm, FsmRule::Time),
             &truth,
         );
-        if let Some(r) = ridge {
-            let p = RidgePath::predict(&r.path.model, map, track, &scene.route, w.current)
-                .unwrap_or(cv);
+        if let Some(ridge_path) = &ridge_path {
+            let p =
+                RidgePath::predict(ridge_path, map, track, &scene.route, w.current).unwrap_or(cv);
             acc.add(Method::RidgePath, &p, &truth);
         }
         if let Some(model) = learned.as_deref_mut() {

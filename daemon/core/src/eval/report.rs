@@ -45,6 +45,8 @@ pub struct RidgeInfo {
     pub path_train: usize,
     pub path_validation: usize,
     pub path_validation_ade: f64,
+    /// ridge_path's stop-line correction (α, train windows, validation ADE with it), if fitted.
+    pub path_stop: Option<(f64, usize, f64)>,
 }
 
 impl RidgeInfo {
@@ -58,6 +60,10 @@ impl RidgeInfo {
             path_train: m.path.train_samples,
             path_validation: m.path.validation_samples,
             path_validation_ade: m.path.validation_ade,
+            path_stop: m
+                .path_stop
+                .as_ref()
+                .map(|f| (f.alpha, f.train_samples, f.validation_ade)),
         }
     }
 }
@@ -219,6 +225,20 @@ impl EvalReport {
                 r.path_validation,
                 r.path_validation_ade
             );
+            match r.path_stop {
+                Some((alpha, train, ade)) => {
+                    let _ = writeln!(
+                        out,
+                        "ridge_path's full-stop correction: alpha {alpha:e} ({train} train windows on paths with full stops, validation ADE {ade:.3} m there)"
+                    );
+                }
+                None => {
+                    let _ = writeln!(
+                        out,
+                        "ridge_path's full-stop correction: none (no fit path has a full stop)"
+                    );
+                }
+            }
         }
         out
     }
@@ -264,6 +284,8 @@ impl EvalReport {
                           "validation": r.plain_validation, "validation_ade": finite(r.plain_validation_ade)},
                 "ridge_path": {"alpha": r.path_alpha, "train": r.path_train,
                                "validation": r.path_validation, "validation_ade": finite(r.path_validation_ade)},
+                "ridge_path_full_stop": r.path_stop.map(|(alpha, train, ade)| json!({
+                    "alpha": alpha, "train": train, "validation_ade": finite(ade)})),
             })),
         })
     }

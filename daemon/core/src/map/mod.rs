@@ -44,6 +44,10 @@ pub struct Lanelet {
     /// The stop line this lanelet's traffic must stop at, if a regulatory element names one
     /// (ordered left to right across the lane).
     pub stop_line: Option<[DVec2; 2]>,
+    /// Whether that line is a full stop (drawn as a `stop_line`, or of an `all_way_stop`)
+    /// rather than a yield line (a `virtual` line of a `right_of_way`, as at a roundabout's
+    /// entries): drivers halt at the one and merge through the other.
+    pub full_stop: bool,
     /// Bounding box, for quick containment rejection.
     pub min: DVec2,
     pub max: DVec2,
@@ -89,6 +93,9 @@ pub struct RegulatoryElement {
     pub subtype: String,
     /// Stop lines (`ref_line` members), map frame.
     pub ref_lines: Vec<Vec<DVec2>>,
+    /// Per line of `ref_lines`: whether it is drawn as a `stop_line` (a painted line where
+    /// traffic halts) rather than, say, `virtual`.
+    pub ref_line_painted: Vec<bool>,
     /// Lanelets whose traffic must yield (`yield` members) under right of way.
     pub yield_lanelets: Vec<LaneletIdx>,
     /// Lanelets with priority (`right_of_way` members).
@@ -123,9 +130,14 @@ pub struct ReferencePath {
     pub lanelet_s: Vec<(f64, f64)>,
     /// Arc lengths of stop lines on this path (where the centreline crosses them).
     pub stop_line_s: Vec<f64>,
+    /// Those of `stop_line_s` that are full stops ([`Lanelet::full_stop`]).
+    pub full_stop_s: Vec<f64>,
     /// Largest distance of the lanelets' raw centreline from `line`, metres: how much the
     /// smoothing moved it (most at lanelet joints with kinks).
     pub max_offset_from_centreline_m: f64,
+    /// 0 for a path along its lanelets' centreline; for one lane of a two-lane path (see
+    /// [`paths::TWO_LANE_MIN_WIDTH_M`]), its offset from that centreline (left positive).
+    pub lane_offset_m: f64,
 }
 
 impl ReferencePath {

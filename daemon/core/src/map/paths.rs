@@ -3,12 +3,18 @@
 //! An entry is a drivable lanelet nobody leads into, an exit one that leads nowhere; every
 //! simple chain of successors from an entry to an exit is a path. Loops (roundabouts) are
 //! cut by never revisiting a lanelet.
+//!
+//! A chain whose lanelets are on average at least [`TWO_LANE_MIN_WIDTH_M`] wide holds two
+//! lanes under one centreline (SR's roundabout): it gives three paths, the centreline and one
+//! along the middle of each half (`lane_offset_m` = ±width/4), all over the same lanelets.
+//! Cars keep to their lane there, so the lane's path is the one they follow (issue 9: half of
+//! SR's samples were at least 1 m off the centreline, where the path was worth little).
 
 use glam::DVec2;
 
 use super::osm::MapError;
 use super::{LaneletIdx, Map, ReferencePath};
-use crate::frenet::Polyline;
+use crate::frenet::{Frenet, Polyline};
 
 /// Far more paths than any real junction has; a map that exceeds it is almost surely broken.
 const MAX_PATHS: usize = 20_000;
@@ -40,7 +46,74 @@ pub fn build(map: &Map) -> Result<Vec<ReferencePath>, MapError> {
         let id = out.len() as u32;
         out.push(path_from_chain(map, id, chain)?);
     }
+    let centred = out.len();
+    for i in 0..centred {
+        let width = mean_width(map, &out[i].lanelets);
+        if width < TWO_LANE_MIN_WIDTH_M {
+            continue;
+        }
+        for side in [1.0, -1.0] {
+            let id = out.len() as u32;
+            if let Some(lane) = lane_of(&out[i], id, side * width / 4.0) {
+                out.push(lane);
+            }
+        }
+    }
     Ok(out)
+}
+
+/// Lanelets at least this wide on average along a path hold two lanes that the map does not
+/// draw: most of SR's are 6–8 m wide with cars side by side, most of MA's 3–5 m.
+pub const TWO_LANE_MIN_WIDTH_M: f64 = 6.0;
+
+/// Mean width of `lanelets` (their bounds' distance across the centreline, at each
+/// centreline vertex).
+fn mean_width(map: &Map, lanelets: &[LaneletIdx]) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for &li in lanelets {
+        let l = &map.lanelets[li];
+        let (Some(left), Some(right)) = (Polyline::new(&l.left), Polyline::new(&l.right)) else {
+            continue;
+        };
+        for &c in &l.centerline {
+            sum += left.project(c).d.abs() + right.project(c).d.abs();
+            n += 1;
+        }
+    }
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+/// One lane of a two-lane path: its line runs parallel to the path's at `offset` metres (left
+/// positive), the centre of that half of the lanelets; the rest is the path's, with arc
+/// lengths carried over to the new line.
+fn lane_of(path: &ReferencePath, id: u32, offset: f64) -> Option<ReferencePath> {
+    let along = path.line.arc_lengths();
+    let pts: Vec<DVec2> = along
+        .iter()
+        .map(|&s| path.line.to_cartesian(Frenet { s, d: offset }))
+        .collect();
+    let line = Polyline::starting_at(&pts, path.line.start())?;
+    // Arc length s on the path is at the same vertex position as this on the lane's line.
+    let lane_s = line.arc_lengths();
+    let carry = |s: f64| {
+        let i = along.partition_point(|&v| v <= s).clamp(1, along.len() - 1);
+        let t = (s - along[i - 1]) / (along[i] - along[i - 1]).max(1e-12);
+        lane_s[i - 1] + t * (lane_s[i] - lane_s[i - 1])
+    };
+    Some(ReferencePath {
+        id,
+        lanelets: path.lanelets.clone(),
+        lanelet_s: path
+            .lanelet_s
+            .iter()
+            .map(|&(a, b)| (carry(a), carry(b)))
+            .collect(),
+        stop_line_s: path.stop_line_s.iter().map(|&s| carry(s)).collect(),
+        full_stop_s: path.full_stop_s.iter().map(|&s| carry(s)).collect(),
+        max_offset_from_centreline_m: path.max_offset_from_centreline_m,
+        lane_offset_m: offset,
+        line,
+    })
 }
 
 fn walk(
@@ -115,22 +188,26 @@ fn path_from_chain(map: &Map, id: u32, chain: Vec<LaneletIdx>) -> Result<Referen
         let next = starts.get(k + 1).copied().unwrap_or(end);
         lanelet_s[k] = (starts[k], next.max(starts[k]));
     }
-    let mut stop_line_s = Vec::new();
+    let mut stops = Vec::new();
     for (k, &li) in chain.iter().enumerate() {
         if let Some([a, b]) = map.lanelets[li].stop_line {
             let (lo, hi) = lanelet_s[k];
             let f = line.project_near((a + b) * 0.5, lo - 5.0, hi + 5.0);
-            stop_line_s.push(f.s.clamp(0.0, end));
+            stops.push((f.s.clamp(0.0, end), map.lanelets[li].full_stop));
         }
     }
-    stop_line_s.sort_by(f64::total_cmp);
-    stop_line_s.dedup_by(|x, y| (*x - *y).abs() < 0.5);
+    stops.sort_by(|x, y| x.0.total_cmp(&y.0));
+    stops.dedup_by(|x, y| (x.0 - y.0).abs() < 0.5);
+    let stop_line_s = stops.iter().map(|s| s.0).collect();
+    let full_stop_s = stops.iter().filter(|s| s.1).map(|s| s.0).collect();
     Ok(ReferencePath {
         id,
         lanelets: chain,
         line,
         lanelet_s,
         stop_line_s,
+        full_stop_s,
+        lane_offset_m: 0.0,
         max_offset_from_centreline_m: geometry.max_offset_m,
     })
 }

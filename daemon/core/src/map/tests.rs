@@ -144,6 +144,33 @@ fn two_roads_joining_one_merge() {
 }
 
 #[test]
+fn stop_lines_are_told_from_yield_lines() {
+    // One road of two lanelets; the first yields at a line across its end. Drawn as a
+    // `stop_line`, traffic halts there; drawn `virtual` (a roundabout's entry), it merges.
+    for (kind, full_stop) in [("stop_line", true), ("virtual", false)] {
+        let mut o = Osm::new();
+        let m = DVec2::new(1000.0, 1000.0);
+        let (first, l, r) = o.lanelet(m + DVec2::new(-40.0, 0.0), m, None);
+        o.lanelet(m, m + DVec2::new(40.0, 0.0), Some((l, r)));
+        let line = o.way(&[l, r]);
+        let text = o.text().replace(
+            &format!("<way id=\"{line}\"><nd ref=\"{l}\"/><nd ref=\"{r}\"/><tag k=\"type\" v=\"line_thin\"/>"),
+            &format!("<way id=\"{line}\"><nd ref=\"{l}\"/><nd ref=\"{r}\"/><tag k=\"type\" v=\"{kind}\"/>"),
+        );
+        let rule = format!(
+            "<relation id=\"50000\"><member type=\"way\" ref=\"{line}\" role=\"ref_line\"/><member type=\"relation\" ref=\"{first}\" role=\"yield\"/><tag k=\"type\" v=\"regulatory_element\"/><tag k=\"subtype\" v=\"right_of_way\"/></relation>\n</osm>"
+        );
+        let text = text.replace("</osm>", &rule);
+        let map = Map::from_osm_str("rule", &text).unwrap();
+        let path = &map.reference_paths[0];
+        assert_eq!(path.stop_line_s.len(), 1, "{kind}");
+        assert!((path.stop_line_s[0] - 40.0).abs() < 0.01, "{kind}");
+        let expect: &[f64] = if full_stop { &path.stop_line_s } else { &[] };
+        assert_eq!(path.full_stop_s, expect, "{kind}");
+    }
+}
+
+#[test]
 fn bad_maps_name_the_element() {
     let err = Map::from_osm_str("x", "not xml").unwrap_err();
     assert!(matches!(err, MapError::Xml(_)));

@@ -64,6 +64,8 @@ struct Report {
     map: String,
     lanelets: usize,
     reference_paths: usize,
+    /// Of them, lanes of two-lane lanelets (paths beside a centreline, see `map::paths`).
+    lane_paths: usize,
     conflict_points: usize,
     recordings: usize,
     vehicles: usize,
@@ -192,6 +194,11 @@ fn inspect(map: &Map, recs: &[hatn_core::data::Recording], stride: usize) -> Rep
         map: map.name.clone(),
         lanelets: map.lanelets.len(),
         reference_paths: map.reference_paths.len(),
+        lane_paths: map
+            .reference_paths
+            .iter()
+            .filter(|p| p.lane_offset_m != 0.0)
+            .count(),
         conflict_points: map.conflict_points.len(),
         recordings: recs.len(),
         vehicles,
@@ -239,8 +246,8 @@ const ROUNDTRIP_WITHIN_M: f64 = 5.0;
 
 fn print_text(r: &Report) {
     println!(
-        "map {}: {} lanelets, {} reference paths, {} conflict points",
-        r.map, r.lanelets, r.reference_paths, r.conflict_points
+        "map {}: {} lanelets, {} reference paths ({} of them lanes of two-lane lanelets), {} conflict points",
+        r.map, r.lanelets, r.reference_paths, r.lane_paths, r.conflict_points
     );
     println!(
         "{} recordings, {} vehicles ({} frames), {} windows at stride {}",
@@ -344,6 +351,7 @@ mod tests {
         for key in [
             "lanelets",
             "reference_paths",
+            "lane_paths",
             "conflict_points",
             "vehicles",
             "assigned_vehicles",
