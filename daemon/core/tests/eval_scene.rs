@@ -277,6 +277,20 @@ fn leader_and_stop_line_bound_the_reference_dia() {
         g.nodes[0].front,
         Boundary::Static(StaticKind::StopLine, 95.0)
     );
+    // A yield line (a roundabout's entry) is no boundary: the path's end is.
+    let mut map = map;
+    for p in &mut map.reference_paths {
+        p.full_stop_s.clear();
+    }
+    let g = graph_of(&map, &rec);
+    assert!(
+        matches!(
+            g.nodes[0].front,
+            Boundary::Static(StaticKind::PathEnd, _)
+        ),
+        "{:?}",
+        g.nodes[0].front
+    );
 }
 
 #[test]

@@ -166,6 +166,11 @@ impl ReferencePath {
     pub fn next_stop_line(&self, s: f64) -> Option<f64> {
         self.stop_line_s.iter().copied().find(|&x| x >= s)
     }
+
+    /// First full stop (not a yield line) at or after arc length `s`.
+    pub fn next_full_stop(&self, s: f64) -> Option<f64> {
+        self.full_stop_s.iter().copied().find(|&x| x >= s)
+    }
 }
 
 /// A loaded, routed Lanelet2 map.

@@ -133,11 +133,12 @@ impl SemanticGraph {
         let s_now = scene.s_now();
         let decisive = scene.decisive();
 
-        // Reference DIA's front boundary: the nearest of leader, stop line, path end.
+        // Reference DIA's front boundary: the nearest of leader, full stop, path end. A yield
+        // line is no boundary: whether the ego halts there is what the conflicts' DIAs say.
         let ego_front = s_now + scene.length / 2.0;
         let mut front = Boundary::Static(StaticKind::PathEnd, ego_path.length());
         let mut front_s = ego_path.length();
-        if let Some(stop) = ego_path.next_stop_line(ego_front - 1.0)
+        if let Some(stop) = ego_path.next_full_stop(ego_front - 1.0)
             && stop < front_s
         {
             front = Boundary::Static(StaticKind::StopLine, stop);
