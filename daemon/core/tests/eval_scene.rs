@@ -284,10 +284,7 @@ fn leader_and_stop_line_bound_the_reference_dia() {
     }
     let g = graph_of(&map, &rec);
     assert!(
-        matches!(
-            g.nodes[0].front,
-            Boundary::Static(StaticKind::PathEnd, _)
-        ),
+        matches!(g.nodes[0].front, Boundary::Static(StaticKind::PathEnd, _)),
         "{:?}",
         g.nodes[0].front
     );
