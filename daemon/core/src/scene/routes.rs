@@ -399,7 +399,8 @@ impl RouteInference {
 
 /// Merges `ranked` (best first, as [`RouteInference::infer`] returns them) into at most
 /// `out.len()` modes: candidates whose next `horizon_m` metres run through the same lanelets
-/// give the same trajectory, so the better one is kept with the summed probability. Modes are
+/// are one route (the same trajectory, or lanes of one two-lane path), so the better one is
+/// kept with the summed probability. Modes are
 /// sorted most probable first and renormalised to sum to 1. Returns how many were written.
 pub fn route_modes(
     map: &Map,
@@ -438,7 +439,8 @@ pub fn route_modes(
 }
 
 /// Whether `a` and `b` run through the same lanelets from where the vehicle is now for the
-/// next `horizon_m` metres (then their centrelines, hence their trajectories, coincide).
+/// next `horizon_m` metres (then they are one route: the same centreline, hence trajectory, or
+/// two lanes of one two-lane path, of which the better-fitting one is kept).
 fn same_future(map: &Map, a: &RouteCandidate, b: &RouteCandidate, horizon_m: f64) -> bool {
     if a.path == b.path {
         return true;
