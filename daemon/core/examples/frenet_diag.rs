@@ -212,7 +212,7 @@ fn main() -> anyhow::Result<()> {
             let Some(pp) = RidgePlain::predict(&models.plain.model, track, w.current) else {
                 continue;
             };
-            let Some(pf) = RidgePath::predict(&ridge_path, emap, track, route, w.current) else {
+            let Some(pf) = RidgePath::predict(ridge_path, emap, track, route, w.current) else {
                 continue;
             };
             // The true future through the Frenet frame: what a perfect ridge_path would give.
@@ -451,8 +451,6 @@ fn predict_oracle(
 
 /// Distance between a lanelet's bounds at the middle of its centreline.
 fn lanelet_width(l: &hatn_core::map::Lanelet) -> f64 {
-    use hatn_core::frenet::Polyline;
-    let c = l.centerline[l.centerline.len() / 2];
-    let to = |bound: &[DVec2]| Polyline::new(bound).map_or(0.0, |b| b.project(c).d.abs());
-    to(&l.left) + to(&l.right)
+    let w = l.widths();
+    w.get(w.len() / 2).copied().unwrap_or(0.0)
 }

@@ -256,10 +256,10 @@ fn ridge_path_recovers_constant_speed_along_a_curve() {
         frenet: project_track(&map.path(0).line, &t.points).into(),
     };
     let models = RidgePathModels {
-        motion: fit.model,
+        motion: &fit.model,
         stop: None,
     };
-    let pred = RidgePath::predict(&models, &map, &t, &route, 10).unwrap();
+    let pred = RidgePath::predict(models, &map, &t, &route, 10).unwrap();
     for (k, q) in pred.iter().enumerate() {
         let d = q.distance(t.points[11 + k].pos);
         assert!(d < 2e-2, "step {k}: off by {d}");
@@ -330,15 +330,16 @@ fn ridge_path_learns_where_traffic_halts_and_ignores_maps_without_full_stops() {
             .collect::<Vec<_>>()
     };
     let (motion, stop) = fit_ridge_path(&map, &rows_of(0..30)).unwrap();
+    let stop = stop.expect("rows on a path with a full stop");
     let with = RidgePathModels {
-        motion: motion.model.clone(),
-        stop: Some(stop.expect("rows on a path with a full stop").model),
+        motion: &motion.model,
+        stop: Some(&stop.model),
     };
     let without = RidgePathModels {
-        motion: motion.model,
+        motion: &motion.model,
         stop: None,
     };
-    let ade = |models: &RidgePathModels, map: &Map| {
+    let ade = |models: RidgePathModels<'_>, map: &Map| {
         let rows = rows_of(30..40);
         let mut sum = 0.0;
         for r in &rows {
@@ -362,12 +363,12 @@ fn ridge_path_learns_where_traffic_halts_and_ignores_maps_without_full_stops() {
     };
     // The history shows braking once it has begun; the line says when it will (here 0.315
     // against 0.347 m over every window, standing ones included).
-    let (ade_with, ade_without) = (ade(&with, &map), ade(&without, &map));
+    let (ade_with, ade_without) = (ade(with, &map), ade(without, &map));
     assert!(
         ade_with < 0.95 * ade_without,
         "with the stop line {ade_with} m, without {ade_without} m"
     );
     // A map that draws no full stop (a roundabout's yield lines) gets the motion model alone.
     map.reference_paths[0].full_stop_s.clear();
-    assert_eq!(ade(&with, &map), ade_without);
+    assert_eq!(ade(with, &map), ade_without);
 }

@@ -396,10 +396,10 @@ fn stop_line_features(path: &ReferencePath, s: f64, speed: f64) -> [f64; STOP_FE
 /// correction, fitted after it on its residuals and applied on paths with full stops only, so
 /// that on a map without them (or one that does not draw them) ridge_path is the motion model
 /// alone, exactly.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RidgePathModels {
-    pub motion: LinearModel,
-    pub stop: Option<LinearModel>,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RidgePathModels<'a> {
+    pub motion: &'a LinearModel,
+    pub stop: Option<&'a LinearModel>,
 }
 
 /// The Frenet linear model along the reference path (see the module docs).
@@ -478,7 +478,7 @@ impl RidgePath {
     /// The predicted increments: the motion model's, plus the stop-line correction where the
     /// path has full stops and one was fitted.
     pub fn increments(
-        models: &RidgePathModels,
+        models: RidgePathModels<'_>,
         map: &Map,
         track: &Track,
         route: &TrackPath,
@@ -487,7 +487,7 @@ impl RidgePath {
         let mut y = models
             .motion
             .predict(&Self::features(map, track, route, current)?);
-        if let Some(stop) = &models.stop
+        if let Some(stop) = models.stop
             && let Some(z) = Self::stop_features(map, track, route, current)
         {
             for (a, b) in y.iter_mut().zip(stop.predict(&z)) {
@@ -498,7 +498,7 @@ impl RidgePath {
     }
 
     pub fn predict(
-        models: &RidgePathModels,
+        models: RidgePathModels<'_>,
         map: &Map,
         track: &Track,
         route: &TrackPath,
@@ -542,10 +542,10 @@ pub struct RidgeModels {
 }
 
 impl RidgeModels {
-    pub fn ridge_path(&self) -> RidgePathModels {
+    pub fn ridge_path(&self) -> RidgePathModels<'_> {
         RidgePathModels {
-            motion: self.path.model.clone(),
-            stop: self.path_stop.as_ref().map(|f| f.model.clone()),
+            motion: &self.path.model,
+            stop: self.path_stop.as_ref().map(|f| &f.model),
         }
     }
 }

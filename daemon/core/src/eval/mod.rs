@@ -372,7 +372,7 @@ pub fn evaluate_recording_with(
             &fsm(map, rec, &scene, &cfg.idm, FsmRule::Time),
             &truth,
         );
-        if let Some(ridge_path) = &ridge_path {
+        if let Some(ridge_path) = ridge_path {
             let p =
                 RidgePath::predict(ridge_path, map, track, &scene.route, w.current).unwrap_or(cv);
             acc.add(Method::RidgePath, &p, &truth);

@@ -54,6 +54,19 @@ pub struct Lanelet {
 }
 
 impl Lanelet {
+    /// Distance between the bounds across the centreline at each of its vertices (m); empty
+    /// where a bound is degenerate.
+    pub fn widths(&self) -> Vec<f64> {
+        let (Some(left), Some(right)) = (Polyline::new(&self.left), Polyline::new(&self.right))
+        else {
+            return Vec::new();
+        };
+        self.centerline
+            .iter()
+            .map(|&c| left.project(c).d.abs() + right.project(c).d.abs())
+            .collect()
+    }
+
     /// Whether `p` lies inside the polygon formed by the two bounds. Allocation-free: the
     /// daemon asks this for every vehicle on every tick.
     pub fn contains(&self, p: DVec2) -> bool {

@@ -71,12 +71,8 @@ pub const TWO_LANE_MIN_WIDTH_M: f64 = 6.0;
 fn mean_width(map: &Map, lanelets: &[LaneletIdx]) -> f64 {
     let (mut sum, mut n) = (0.0, 0usize);
     for &li in lanelets {
-        let l = &map.lanelets[li];
-        let (Some(left), Some(right)) = (Polyline::new(&l.left), Polyline::new(&l.right)) else {
-            continue;
-        };
-        for &c in &l.centerline {
-            sum += left.project(c).d.abs() + right.project(c).d.abs();
+        for w in map.lanelets[li].widths() {
+            sum += w;
             n += 1;
         }
     }
