@@ -375,15 +375,19 @@ pub const STOP_FEATURES: usize = 5;
 /// out of range.
 fn stop_line_features(path: &ReferencePath, s: f64, speed: f64) -> [f64; STOP_FEATURES] {
     let mut out = [0.0; STOP_FEATURES];
-    let stops = &path.full_stop_s;
-    if let Some(gap) = stops.iter().find(|&&x| x >= s).map(|stop| stop - s)
+    if let Some(gap) = path.next_full_stop(s).map(|stop| stop - s)
         && gap < STOP_RANGE_M
     {
         out[0] = 1.0;
         out[1] = 1.0 - gap / STOP_RANGE_M;
         out[2] = (speed.max(0.0).powi(2) / (2.0 * gap.max(1.0))).min(10.0);
     }
-    if let Some(past) = stops.iter().rev().find(|&&x| x < s).map(|x| s - x)
+    if let Some(past) = path
+        .full_stop_s
+        .iter()
+        .rev()
+        .find(|&&x| x < s)
+        .map(|x| s - x)
         && past < STOP_RANGE_M
     {
         out[3] = 1.0;

@@ -106,11 +106,13 @@ pub fn fit_ridge_path(
         .map_err(|e| anyhow::anyhow!("fitting ridge_path: {e}"))?;
     let mut stop = RidgePath::stop_trainer();
     for r in rows {
-        if let (Some(x), Some(z), Some(mut y)) = (
-            RidgePath::features(map, r.track, r.route, r.current),
-            RidgePath::stop_features(map, r.track, r.route, r.current),
-            RidgePath::targets(map, r.route, r.current),
-        ) {
+        // Rows on paths without full stops first: their features are not needed here.
+        if let Some(z) = RidgePath::stop_features(map, r.track, r.route, r.current)
+            && let (Some(x), Some(mut y)) = (
+                RidgePath::features(map, r.track, r.route, r.current),
+                RidgePath::targets(map, r.route, r.current),
+            )
+        {
             for (t, p) in y.iter_mut().zip(motion.model.predict(&x)) {
                 *t -= p;
             }

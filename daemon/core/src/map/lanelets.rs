@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use glam::DVec2;
 
 use super::osm::{MapError, OsmDoc};
-use super::{Lanelet, LineString, Map, RegulatoryElement};
+use super::{Lanelet, LineString, Map, RefLine, RegulatoryElement};
 
 /// Centreline sample spacing, metres.
 const CENTERLINE_STEP_M: f64 = 0.5;
@@ -291,7 +291,6 @@ fn regulatory(
             osm_id: rid,
             subtype: rel.tags.get("subtype").cloned().unwrap_or_default(),
             ref_lines: Vec::new(),
-            ref_line_painted: Vec::new(),
             yield_lanelets: Vec::new(),
             right_of_way_lanelets: Vec::new(),
             lanelets: Vec::new(),
@@ -309,11 +308,13 @@ fn regulatory(
                     let pts = doc
                         .way_points(m.reference)
                         .map_err(|e| MapError::element(&what, format!("ref_line: {e}")))?;
-                    r.ref_lines.push(pts);
-                    r.ref_line_painted
-                        .push(doc.ways.get(&m.reference).is_some_and(|w| {
-                            w.tags.get("type").map(String::as_str) == Some("stop_line")
-                        }));
+                    let painted = doc.ways.get(&m.reference).is_some_and(|w| {
+                        w.tags.get("type").map(String::as_str) == Some("stop_line")
+                    });
+                    r.ref_lines.push(RefLine {
+                        points: pts,
+                        painted,
+                    });
                 }
                 (role @ ("yield" | "right_of_way"), "relation") => {
                     let li = *lanelet_by_osm_id.get(&m.reference).ok_or_else(|| {
@@ -372,11 +373,16 @@ fn attach_rules(lanelets: &mut [Lanelet], regs: &[RegulatoryElement]) {
             let best = r
                 .ref_lines
                 .iter()
-                .zip(&r.ref_line_painted)
-                .filter(|(line, _)| line.len() >= 2)
-                .map(|(line, &painted)| (line, painted, distance_to_polyline(end, line)))
-                .min_by(|a, b| a.2.total_cmp(&b.2));
-            if let Some((line, painted, dist)) = best
+                .filter(|line| line.points.len() >= 2)
+                .map(|line| (line, distance_to_polyline(end, &line.points)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((
+                RefLine {
+                    points: line,
+                    painted,
+                },
+                dist,
+            )) = best
                 && dist < 5.0
             {
                 let (a, b) = (line[0], line[line.len() - 1]);
@@ -388,7 +394,7 @@ fn attach_rules(lanelets: &mut [Lanelet], regs: &[RegulatoryElement]) {
                     [b, a]
                 };
                 lanelets[li].stop_line = Some(ordered);
-                lanelets[li].full_stop = painted || r.subtype == "all_way_stop";
+                lanelets[li].full_stop = *painted || r.subtype == "all_way_stop";
             }
         }
     }

@@ -104,11 +104,8 @@ impl Lanelet {
 pub struct RegulatoryElement {
     pub osm_id: i64,
     pub subtype: String,
-    /// Stop lines (`ref_line` members), map frame.
-    pub ref_lines: Vec<Vec<DVec2>>,
-    /// Per line of `ref_lines`: whether it is drawn as a `stop_line` (a painted line where
-    /// traffic halts) rather than, say, `virtual`.
-    pub ref_line_painted: Vec<bool>,
+    /// Stop lines (`ref_line` members).
+    pub ref_lines: Vec<RefLine>,
     /// Lanelets whose traffic must yield (`yield` members) under right of way.
     pub yield_lanelets: Vec<LaneletIdx>,
     /// Lanelets with priority (`right_of_way` members).
@@ -117,6 +114,16 @@ pub struct RegulatoryElement {
     pub lanelets: Vec<LaneletIdx>,
     /// For `speed_limit` elements, the limit from `sign_type` ("40mph").
     pub speed_limit_mps: Option<f64>,
+}
+
+/// A stop line of a regulatory element.
+#[derive(Debug, Clone)]
+pub struct RefLine {
+    /// Map frame.
+    pub points: Vec<DVec2>,
+    /// Drawn as a `stop_line` (a painted line where traffic halts) rather than, say,
+    /// `virtual`.
+    pub painted: bool,
 }
 
 /// A drawn line string of the map (lanelet bound, stop line, curb, ...), kept for rendering.

@@ -400,8 +400,8 @@ impl RouteInference {
 /// Merges `ranked` (best first, as [`RouteInference::infer`] returns them) into at most
 /// `out.len()` modes: candidates whose next `horizon_m` metres run through the same lanelets
 /// are one route (the same trajectory, or lanes of one two-lane path), so the better one is
-/// kept with the summed probability. Modes are
-/// sorted most probable first and renormalised to sum to 1. Returns how many were written.
+/// kept with the summed probability. Modes are sorted most probable first and renormalised
+/// to sum to 1. Returns how many were written.
 pub fn route_modes(
     map: &Map,
     ranked: &[RouteCandidate],
