@@ -24,6 +24,9 @@ pub struct ClientStats {
     pub daemon_restarts: u64,
     /// Port rebuilds after an IPC error.
     pub reconnects: u64,
+    /// Frames [`Client::wait_next`] found while staying awake after the daemon announced
+    /// them ([`ClientConfig::spin_for_frame`]).
+    pub frames_met_awake: u64,
 }
 
 /// A connection to `hatnd`. Not `Sync`: use one per thread.
@@ -156,8 +159,11 @@ impl Client {
 
     /// Waits up to `timeout` for a frame newer than the last one this call returned.
     /// `Ok(None)` on time-out.
+    /// While the daemon announces its frames, the wait stays runnable from the announcement
+    /// to the frame (see [`ClientConfig::spin_for_frame`]).
     pub fn wait_next(&mut self, timeout: Duration) -> Result<Option<FrameRef<'_>>, ClientError> {
         let deadline = Instant::now() + timeout;
+        let mut awake_until: Option<Instant> = None;
         loop {
             self.pump()?;
             let key = self.held.as_ref().map(|s| {
@@ -166,19 +172,35 @@ impl Client {
             });
             if key.is_some() && key != self.last_returned {
                 self.last_returned = key;
+                if awake_until.is_some() {
+                    self.stats.frames_met_awake += 1;
+                }
                 return Ok(self.held_ref());
             }
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
             }
+            if awake_until.is_some_and(|until| now < until) {
+                // Runnable, but behind the daemon's threads: when one of them finishes, this
+                // CPU switches here instead of halting.
+                std::thread::yield_now();
+                continue;
+            }
+            awake_until = None;
             let slice = (deadline - now).min(WAIT_SLICE);
             match &self.ports {
                 Some(p) => {
+                    let mut announced = false;
                     // Woken by the daemon's notification, or after the slice (never unbounded:
                     // see hatn_types::wait).
-                    if hatn_types::wait::wait_events(&p.frame_events, slice).is_err() {
+                    let waited = hatn_types::wait::wait_events_with(&p.frame_events, slice, |id| {
+                        announced |= id == service::frame_event::SOON;
+                    });
+                    if waited.is_err() {
                         self.break_ports("waiting for a frame");
+                    } else if announced && !self.config.spin_for_frame.is_zero() {
+                        awake_until = Some(Instant::now() + self.config.spin_for_frame);
                     }
                 }
                 None => std::thread::sleep(slice),

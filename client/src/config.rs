@@ -18,6 +18,11 @@ pub struct ClientConfig {
     pub max_frame_age: Duration,
     /// Frames more than this many daemon ticks behind the newest heartbeat are stale.
     pub max_lag_ticks: u64,
+    /// When the daemon announces a frame (it is predicting the tick's last vehicles),
+    /// [`Client::wait_next`](crate::Client::wait_next) stays runnable for up to this long,
+    /// polling and yielding its CPU, instead of sleeping until the frame's own notification:
+    /// a sleeping CPU's wake-up is then off the frame's path. Zero sleeps throughout.
+    pub spin_for_frame: Duration,
 }
 
 impl ClientConfig {
@@ -37,6 +42,9 @@ impl Default for ClientConfig {
             heartbeat_timeout: Duration::from_millis(500),
             max_frame_age: Duration::from_millis(300),
             max_lag_ticks: 3,
+            // A vehicle's prediction takes well under a millisecond; this bounds the CPU a
+            // late frame costs to 2 % of a core at 10 Hz.
+            spin_for_frame: Duration::from_millis(2),
         }
     }
 }

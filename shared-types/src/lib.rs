@@ -40,7 +40,8 @@ pub mod service {
     /// that writers notify so the daemon wakes at once.
     pub const PERCEPTION: &str = "perception";
     /// Prediction frames out (publish-subscribe), plus an event service of the same name
-    /// notified after every frame.
+    /// notified after every frame ([`frame_event::PUBLISHED`]) and shortly before it
+    /// ([`frame_event::SOON`]).
     pub const PREDICTIONS: &str = "predictions";
     /// Reserved. The latest frame is served by [`PREDICTIONS`] itself: it keeps a history of
     /// one, so a reader that connects or wakes late still borrows the newest frame in place
@@ -50,6 +51,19 @@ pub mod service {
     pub const HEARTBEAT: &str = "heartbeat";
     /// Default deployment prefix.
     pub const DEFAULT_PREFIX: &str = "hatn";
+
+    /// Event ids on the [`PREDICTIONS`] event service. A listener that ignores ids is woken
+    /// twice per frame and finds the frame after the second wake-up.
+    pub mod frame_event {
+        /// A frame was published.
+        pub const PUBLISHED: usize = 0;
+        /// A frame is about to be published: the daemon is predicting the tick's last
+        /// vehicles (one per thread at most). A planner that stays runnable from here on
+        /// takes the frame the moment it lands; one that sleeps until [`PUBLISHED`] pays a
+        /// wake-up of its CPU after the frame, which on a virtual machine costs more than
+        /// the transport.
+        pub const SOON: usize = 1;
+    }
 }
 
 /// Full service names of one deployment. Tests use a unique prefix each, so parallel tests

@@ -8,6 +8,7 @@
 use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::prelude::EventActivation;
 use iceoryx2::service::Service;
 
 /// Shortest timeout handed to `timed_wait`; anything shorter becomes a `try_wait`.
@@ -20,10 +21,20 @@ pub fn wait_events<S: Service>(
     listener: &Listener<S>,
     timeout: Duration,
 ) -> Result<u64, ListenerWaitError> {
+    wait_events_with(listener, timeout, |_| {})
+}
+
+/// [`wait_events`], calling `seen` with the id of every notification it drains.
+pub fn wait_events_with<S: Service>(
+    listener: &Listener<S>,
+    timeout: Duration,
+    mut seen: impl FnMut(usize),
+) -> Result<u64, ListenerWaitError> {
+    let on = |a: EventActivation| seen(a.id.as_value());
     if timeout < MIN_TIMED_WAIT {
-        listener.try_wait(|_| {})
+        listener.try_wait(on)
     } else {
-        listener.timed_wait(|_| {}, timeout)
+        listener.timed_wait(on, timeout)
     }
 }
 

@@ -70,6 +70,17 @@ fn bench_reports_every_figure_of_the_full_pipeline() {
     let overhead = num(&v, &["ipc_overhead_p99_us"]);
     let raw = num(&v, &["raw_iceoryx2_p99_us"]);
     assert!(overhead.is_finite() && raw.is_finite() && raw > 0.0);
+    // Both legs are measured, and the announced frames reach the planner awake (all but a
+    // frame whose announcement came together with it).
+    let ipc = &v["ipc"];
+    for leg in [
+        "inbound_p99_us",
+        "outbound_p99_us",
+        "unannounced_overhead_p99_us",
+    ] {
+        assert!(num(ipc, &[leg]).is_finite(), "{leg}");
+    }
+    assert!(num(ipc, &["frames_met_awake"]) > 0.0);
     assert!(std::fs::metadata(&plot).is_ok_and(|m| m.len() > 0));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,10 +8,11 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hatn_client::{ClientError, Freshness, StaleReason};
+use hatn_client::{Client, ClientConfig, ClientError, Freshness, StaleReason};
 use hatn_e2e::*;
 use hatn_types::{
-    AgentState, MAX_AGENTS, PerceptionSnapshot, PredictionFrame, frame_flags, status,
+    AgentState, Heartbeat, MAX_AGENTS, PerceptionSnapshot, PredictionFrame, ServiceNames,
+    frame_flags, service, status,
 };
 use iceoryx2::prelude::*;
 
@@ -36,6 +37,191 @@ fn serves_round_trips_and_stops_cleanly_on_sigterm() {
     assert!(one.is_fresh());
     assert_eq!(one.track_id, 3);
     assert_eq!(d.terminate(Duration::from_secs(10)), Some(0));
+}
+
+/// Per round trip through a hatnd started with `extra`: how often each frame event id came.
+fn frame_events_per_round(test: &str, extra: &[&str]) -> Vec<Vec<(usize, u64)>> {
+    let prefix = unique_prefix(test);
+    let mut d = Daemon::start_with(&prefix, extra);
+    let mut c = connect(&prefix);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = ServiceNames::new(&prefix).full(service::PREDICTIONS);
+    let events = node
+        .service_builder(&ServiceName::new(&name).unwrap())
+        .event()
+        .open()
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
+    let mut rounds = Vec::new();
+    for seq in 1..=5 {
+        assert_eq!(
+            round_trip(&mut c, &traffic(seq, 40)),
+            Some(true),
+            "seq {seq}"
+        );
+        // The frame can be read before hatnd's notification after it is sent.
+        let mut seen = Vec::new();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while !seen
+            .iter()
+            .any(|&(id, _)| id == service::frame_event::PUBLISHED)
+            && Instant::now() < deadline
+        {
+            events
+                .timed_wait(
+                    |a| seen.push((a.id.as_value(), a.count)),
+                    Duration::from_millis(10),
+                )
+                .unwrap();
+        }
+        seen.sort();
+        rounds.push(seen);
+    }
+    drop(c);
+    assert_eq!(d.terminate(Duration::from_secs(10)), Some(0));
+    rounds
+}
+
+#[test]
+fn hatnd_announces_each_frame_before_it_unless_told_not_to() {
+    let (soon, published) = (service::frame_event::SOON, service::frame_event::PUBLISHED);
+    for round in frame_events_per_round("announce", &[]) {
+        assert_eq!(round, [(published, 1), (soon, 1)]);
+    }
+    for round in frame_events_per_round("announce-off", &["--announce-frames", "false"]) {
+        assert_eq!(round, [(published, 1)]);
+    }
+}
+
+/// Stands in for hatnd's output side (heartbeat, frames, frame events) on its own thread:
+/// for every `()` received, announces a frame, publishes it `gap` later and notifies. Stops
+/// when the sender is dropped.
+fn announcing_daemon(
+    prefix: String,
+    gap: Duration,
+) -> (std::sync::mpsc::Sender<()>, std::thread::JoinHandle<()>) {
+    let (go, rounds) = std::sync::mpsc::channel::<()>();
+    let (ready, is_ready) = std::sync::mpsc::channel::<()>();
+    let daemon = std::thread::spawn(move || {
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let names = ServiceNames::new(&prefix);
+        let service = |leaf: &str| ServiceName::new(&names.full(leaf)).unwrap();
+        let beats = node
+            .service_builder(&service(service::HEARTBEAT))
+            .publish_subscribe::<Heartbeat>()
+            .history_size(1)
+            .create()
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        let frames = node
+            .service_builder(&service(service::PREDICTIONS))
+            .publish_subscribe::<PredictionFrame>()
+            .history_size(1)
+            .subscriber_max_buffer_size(2)
+            .create()
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        let events = node
+            .service_builder(&service(service::PREDICTIONS))
+            .event()
+            .create()
+            .unwrap()
+            .notifier_builder()
+            .create()
+            .unwrap();
+        let beat = |seq: u64| Heartbeat {
+            layout_version: hatn_types::LAYOUT_VERSION,
+            instance: 7,
+            seq,
+            stamp_ns: hatn_types::clock::monotonic_ns(),
+            ticks: seq,
+            last_source_seq: seq,
+            ..Default::default()
+        };
+        beats.send_copy(beat(0)).unwrap();
+        ready.send(()).unwrap();
+        let mut seq = 0;
+        loop {
+            // Beats while idle, as hatnd does: a subscriber gets the history only when the
+            // publisher next sends.
+            match rounds.recv_timeout(Duration::from_millis(20)) {
+                Ok(()) => {}
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                    beats.send_copy(beat(seq)).unwrap();
+                    continue;
+                }
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            }
+            seq += 1;
+            events
+                .notify_with_custom_event_id(EventId::new(service::frame_event::SOON))
+                .unwrap();
+            std::thread::sleep(gap);
+            let mut f = frames.loan_uninit().unwrap();
+            // SAFETY: all-zero bytes are a valid PredictionFrame (integers and floats only).
+            let mut f = unsafe {
+                std::ptr::write_bytes(f.payload_mut().as_mut_ptr(), 0, 1);
+                f.assume_init()
+            };
+            let p = f.payload_mut();
+            p.layout_version = hatn_types::LAYOUT_VERSION;
+            (p.instance, p.seq, p.source_seq) = (7, seq, seq);
+            p.published_ns = hatn_types::clock::monotonic_ns();
+            f.send().unwrap();
+            events
+                .notify_with_custom_event_id(EventId::new(service::frame_event::PUBLISHED))
+                .unwrap();
+            beats.send_copy(beat(seq)).unwrap();
+        }
+    });
+    is_ready.recv().unwrap();
+    (go, daemon)
+}
+
+/// Frames of [`announcing_daemon`] (announced `gap` before each) met awake by a client that
+/// stays awake `spin` after an announcement; every frame must arrive either way.
+fn met_awake(test: &str, gap: Duration, spin: Duration) -> u64 {
+    let prefix = unique_prefix(test);
+    let (go, daemon) = announcing_daemon(prefix.clone(), gap);
+    quiet_iceoryx();
+    let mut c = Client::connect(&ClientConfig {
+        spin_for_frame: spin,
+        ..client_config(&prefix)
+    })
+    .unwrap();
+    for seq in 1..=3 {
+        go.send(()).unwrap();
+        let f = c.wait_next(Duration::from_secs(5)).unwrap().unwrap();
+        assert_eq!(f.source_seq, seq);
+    }
+    let met = c.stats().frames_met_awake;
+    drop((c, go));
+    daemon.join().unwrap();
+    met
+}
+
+#[test]
+fn an_announced_frame_is_met_awake_within_the_clients_spin() {
+    let gap = Duration::from_millis(5);
+    assert_eq!(met_awake("met-awake", gap, Duration::from_millis(500)), 3);
+    // A spin shorter than the gap ends, and the wait sleeps until the frame's notification.
+    assert_eq!(
+        met_awake("spin-too-short", gap, Duration::from_micros(500)),
+        0
+    );
+    assert_eq!(met_awake("no-spin", gap, Duration::ZERO), 0);
 }
 
 #[test]

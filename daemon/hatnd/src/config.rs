@@ -71,6 +71,11 @@ pub struct Settings {
     /// How often dead clients' shared-memory ports are cleaned up, seconds [default: 2]
     #[arg(long)]
     pub cleanup_every_s: Option<f64>,
+    /// Notify readers when a frame is near (event id `frame_event::SOON`, sent while the
+    /// tick's last vehicles are predicted), so planners that wait for it stay awake for the
+    /// frame; readers that ignore event ids are woken twice per frame [default: true]
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub announce_frames: Option<bool>,
     /// Compute threads for the tick, 1 or 2 [default: 2]
     #[arg(long)]
     pub threads: Option<usize>,
@@ -169,6 +174,7 @@ impl Settings {
             heartbeat_ms: self.heartbeat_ms.or(lower.heartbeat_ms),
             poll_ms: self.poll_ms.or(lower.poll_ms),
             cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
+            announce_frames: self.announce_frames.or(lower.announce_frames),
             threads: self.threads.or(lower.threads),
             parallel_min_agents: self.parallel_min_agents.or(lower.parallel_min_agents),
             max_tracks: self.max_tracks.or(lower.max_tracks),
@@ -197,6 +203,8 @@ pub struct ServiceConfig {
     pub heartbeat_ms: u64,
     pub poll_ms: u64,
     pub cleanup_every_s: f64,
+    /// Whether frames are announced (`frame_event::SOON`) before they are published.
+    pub announce_frames: bool,
     pub log: Option<String>,
     pub engine: EngineConfig,
 }
@@ -239,6 +247,7 @@ impl ServiceConfig {
             heartbeat_ms: s.heartbeat_ms.unwrap_or(100),
             poll_ms: s.poll_ms.unwrap_or(20),
             cleanup_every_s: s.cleanup_every_s.unwrap_or(2.0),
+            announce_frames: s.announce_frames.unwrap_or(true),
             log: s.log,
             engine: EngineConfig {
                 max_tracks: s.max_tracks.unwrap_or(d.max_tracks),

@@ -6,7 +6,8 @@
 //! - `P/predictions`: publish-subscribe of [`PredictionFrame`] with a history of one, so a
 //!   client that connects or wakes late still borrows the newest frame in place (this is the
 //!   latest-frame query: zero-copy, unlike a blackboard, whose reads copy), plus an event service
-//!   notified after every frame.
+//!   notified after every frame and, unless `announce_frames = false`, shortly before it
+//!   ([`hatn_types::service::frame_event`]).
 //! - `P/heartbeat`: publish-subscribe of [`Heartbeat`], after every frame and every
 //!   `heartbeat_ms` when idle; clients judge staleness and restarts by it.
 //!
@@ -24,6 +25,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use hatn_types::service::frame_event;
 use hatn_types::{Heartbeat, LAYOUT_VERSION, PerceptionSnapshot, PredictionFrame, ServiceNames};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
@@ -277,15 +279,18 @@ pub fn serve<P: Predictor>(
             let snapshot: &PerceptionSnapshot = sample.payload();
             let published = tick_and_publish(
                 &mut engine,
-                &ports,
+                &Output {
+                    ports: &ports,
+                    instance,
+                    announce: config.announce_frames,
+                    clock_ns: &clock_ns,
+                },
                 snapshot,
                 &mut scratch,
-                instance,
                 Received {
                     at: taken,
                     waited: input_wait,
                 },
-                &clock_ns,
             );
             match published {
                 Ok(Some(p)) => {
@@ -337,6 +342,17 @@ pub fn serve<P: Predictor>(
     Ok(summary)
 }
 
+/// Where and how the service publishes its frames.
+#[derive(Clone, Copy)]
+struct Output<'a> {
+    ports: &'a ports::Ports,
+    /// This run's instance id, in every frame.
+    instance: u64,
+    /// Whether frames are announced before they are published (`announce_frames`).
+    announce: bool,
+    clock_ns: &'a dyn Fn() -> u64,
+}
+
 /// When the service took a snapshot out of its queue, and how long it may have waited there.
 #[derive(Debug, Clone, Copy)]
 struct Received {
@@ -349,13 +365,17 @@ struct Received {
 /// `Ok(None)`: the snapshot was rejected.
 fn tick_and_publish<P: Predictor>(
     engine: &mut Engine<P>,
-    ports: &ports::Ports,
+    output: &Output<'_>,
     snapshot: &PerceptionSnapshot,
     scratch: &mut PredictionFrame,
-    instance: u64,
     received: Received,
-    clock_ns: &dyn Fn() -> u64,
 ) -> anyhow::Result<Option<bool>> {
+    let Output {
+        ports,
+        instance,
+        announce,
+        clock_ns,
+    } = *output;
     let loaned = ports.predictions.loan_uninit();
     let mut sample = match loaned {
         Ok(mut s) => {
@@ -375,7 +395,15 @@ fn tick_and_publish<P: Predictor>(
         Some(s) => s.payload_mut(),
         None => scratch,
     };
-    let report = match engine.tick(snapshot, out) {
+    let soon = || {
+        if announce {
+            // Best effort: a lost announcement only means the reader wakes on the frame.
+            let _ = ports
+                .frame_events
+                .notify_with_custom_event_id(EventId::new(frame_event::SOON));
+        }
+    };
+    let report = match engine.tick_announcing(snapshot, out, &soon) {
         Ok(r) => r,
         Err(SnapshotRejection::Duplicate { stamp_ns }) => {
             // A stalled perception republishing: nothing new to answer.
@@ -406,7 +434,9 @@ fn tick_and_publish<P: Predictor>(
     sample
         .send()
         .map_err(|e| anyhow::anyhow!("publishing frame {seq} failed: {e:?}"))?;
-    let _ = ports.frame_events.notify();
+    let _ = ports
+        .frame_events
+        .notify_with_custom_event_id(EventId::new(frame_event::PUBLISHED));
     tracing::debug!(
         seq,
         source_seq = snapshot.seq,

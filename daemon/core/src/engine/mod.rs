@@ -16,6 +16,7 @@ mod tracks;
 mod validate;
 mod worker;
 
+use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -194,6 +195,19 @@ impl<P: Predictor> Engine<P> {
         snap: &PerceptionSnapshot,
         out: &mut PredictionFrame,
     ) -> Result<TickReport, SnapshotRejection> {
+        self.tick_announcing(snap, out, &|| {})
+    }
+
+    /// [`Engine::tick`], calling `nearly_done` once, on this thread, when at most one vehicle
+    /// per thread is left to predict (before the last vehicle this thread predicts, or when
+    /// it finds none left), so the service can tell readers that the frame is near. Not called
+    /// for a rejected snapshot.
+    pub fn tick_announcing(
+        &mut self,
+        snap: &PerceptionSnapshot,
+        out: &mut PredictionFrame,
+        nearly_done: &dyn Fn(),
+    ) -> Result<TickReport, SnapshotRejection> {
         let t0 = Instant::now();
         self.admit(snap)?;
         let now = snap.stamp_ns;
@@ -261,18 +275,33 @@ impl<P: Predictor> Engine<P> {
                 // microseconds (fallbacks) to milliseconds (the model with many modes), so
                 // halves fixed in advance leave one thread idle while the other works.
                 let next = AtomicUsize::new(0);
-                let take = || {
+                let take = |announce: &dyn Fn()| {
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
+                        // Taken in order: once this thread holds one of the last two, the
+                        // other holds at most the other one.
+                        if i + 2 >= m {
+                            announce();
+                        }
                         if i >= m {
                             break;
                         }
                         predict_range(predictor, &view, i..i + 1, states, outs);
                     }
                 };
-                w.run_pair(&take, &take);
+                let announced = Cell::new(false);
+                let announce_once = || {
+                    if !announced.replace(true) {
+                        nearly_done();
+                    }
+                };
+                w.run_pair(&|| take(&announce_once), &|| take(&|| {}));
             }
-            _ => predict_range(predictor, &view, 0..m, states, outs),
+            _ => {
+                predict_range(predictor, &view, 0..m.saturating_sub(1), states, outs);
+                nearly_done();
+                predict_range(predictor, &view, m.saturating_sub(1)..m, states, outs);
+            }
         }
         let t3 = Instant::now();
 

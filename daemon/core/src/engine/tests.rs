@@ -365,6 +365,73 @@ fn two_threads_match_one_and_keep_per_track_state() {
     assert_eq!(o2.get(1012).unwrap().goal_distance_m, 1.0);
 }
 
+/// Constant velocity that counts every prediction it makes, across threads.
+struct TallyCv(Arc<std::sync::atomic::AtomicUsize>);
+
+impl Predictor for TallyCv {
+    type TrackState = ();
+    fn name(&self) -> &'static str {
+        "tally-cv"
+    }
+    fn parallel_min_agents(&self) -> usize {
+        2
+    }
+    fn predict(&self, view: &TickView<'_>, i: usize, _: &mut (), out: &mut AgentPrediction) {
+        ConstantVelocity::default().predict(view, i, &mut (), out);
+        self.0.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+#[test]
+fn a_frame_is_announced_once_when_at_most_one_vehicle_per_thread_is_left() {
+    use std::cell::Cell;
+    use std::sync::atomic::Ordering::SeqCst;
+    for threads in [1, 2] {
+        let cfg = EngineConfig {
+            threads,
+            parallel_min_agents: 2,
+            ..EngineConfig::default()
+        };
+        let predicted = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let mut e = Engine::new(cfg, TallyCv(predicted.clone()), None).unwrap();
+        let mut out = frame();
+        for (k, n) in [0u32, 1, 2, 3, 7, 64, 5].into_iter().enumerate() {
+            let k = k as u64 + 1;
+            let before = predicted.load(SeqCst);
+            let calls = Cell::new(0);
+            let done_when_called = Cell::new(0);
+            let hook = || {
+                calls.set(calls.get() + 1);
+                done_when_called.set(predicted.load(SeqCst) - before);
+            };
+            let s = snapshot(k, k * TICK_NS, &fleet(k, n));
+            e.tick_announcing(&s, &mut out, &hook).unwrap();
+            let n = n as usize;
+            assert_eq!(calls.get(), 1, "{threads} threads, {n} vehicles");
+            assert!(
+                done_when_called.get() + threads >= n,
+                "{threads} threads, {n} vehicles: announced with {} done",
+                done_when_called.get()
+            );
+            if threads == 1 && n > 0 {
+                assert_eq!(
+                    done_when_called.get(),
+                    n - 1,
+                    "announced before the last one"
+                );
+            }
+        }
+        // A rejected snapshot is not announced.
+        let calls = Cell::new(0);
+        let stale = snapshot(1, TICK_NS, &fleet(1, 3));
+        assert!(
+            e.tick_announcing(&stale, &mut out, &|| calls.set(calls.get() + 1))
+                .is_err()
+        );
+        assert_eq!(calls.get(), 0);
+    }
+}
+
 #[test]
 fn unseen_tracks_are_forgotten() {
     let mut e = engine(1);

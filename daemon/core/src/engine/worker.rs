@@ -56,12 +56,9 @@ impl Worker {
     }
 
     /// Runs `here` on the calling thread and `there` on the worker, returning when both are done.
-    /// Panics (after both finished) if `there` panicked.
-    pub fn run_pair<'a>(
-        &self,
-        here: &'a (dyn Fn() + Sync + 'a),
-        there: &'a (dyn Fn() + Sync + 'a),
-    ) {
+    /// Panics (after both finished) if `there` panicked. Only `there` crosses threads, so only
+    /// it must be `Sync`.
+    pub fn run_pair<'a>(&self, here: &'a (dyn Fn() + 'a), there: &'a (dyn Fn() + Sync + 'a)) {
         // SAFETY: only the lifetime is erased; `WaitForWorker` below blocks until the worker
         // has finished with the pointer, on return and on unwind alike.
         let erased: *const Job =

@@ -60,6 +60,24 @@ pub struct IpcReport {
     /// Per round: latency minus that frame's `compute_ns`.
     pub overhead_p50_us: f64,
     pub overhead_p99_us: f64,
+    /// The overhead's legs: publish to hatnd taking the snapshot (`inbound`), and the frame's
+    /// `published_ns` to the planner seeing it (`outbound`).
+    pub inbound_p50_us: f64,
+    pub inbound_p99_us: f64,
+    pub outbound_p50_us: f64,
+    pub outbound_p99_us: f64,
+    /// Of the measured rounds, those whose frame the planner met awake after hatnd announced
+    /// it (`hatn_types::service::frame_event::SOON`).
+    pub frames_met_awake: u64,
+    /// The same through a hatnd that does not announce frames (`--announce-frames false`):
+    /// the planner sleeps until each frame's notification.
+    pub unannounced_latency_p50_us: f64,
+    pub unannounced_latency_p99_us: f64,
+    pub unannounced_compute_p50_us: f64,
+    pub unannounced_overhead_p50_us: f64,
+    pub unannounced_overhead_p99_us: f64,
+    pub unannounced_outbound_p50_us: f64,
+    pub unannounced_outbound_p99_us: f64,
     /// The floor, comparable to the overhead: a raw iceoryx2 round trip with the same payload
     /// types against an echo process, minus the echo's own time from taking the snapshot to
     /// publishing the frame (loaning and zeroing it, as hatnd does inside `compute_ns`).
@@ -80,6 +98,9 @@ pub struct Round {
     pub latency: Duration,
     /// The frame's `compute_ns`.
     pub compute_ns: u64,
+    /// From the frame's `published_ns` to the frame seen (both on the machine's monotonic
+    /// clock); zero where the answer carries no publication stamp.
+    pub outbound_ns: u64,
 }
 
 /// A service prefix no other run (or measurement of this run) uses.
@@ -100,23 +121,10 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
         bail!("the IPC measurement needs at least one round");
     }
     let prefix = unique_prefix();
-    let extra: &[&str] = if opts.adapt { &["--adapt"] } else { &[] };
-    let (mut daemon, how) = start_daemon(&prefix, opts.map, opts.model, extra)?;
-    let through_hatnd = measure_hatnd(&prefix, &mut daemon, opts.rounds, opts.fill);
-    // Stopped before the floor is measured, so its idle loop does not disturb it.
-    let stopped = daemon.stop();
-    let hatnd = match through_hatnd {
-        Ok(h) => h,
-        Err(e) => {
-            return match stopped.filter(|s| !s.success()) {
-                Some(st) => Err(e.context(format!("hatnd exited ({st}); see its error above"))),
-                None => Err(e),
-            };
-        }
-    };
-    if let Some(st) = stopped.filter(|s| !s.success()) {
-        bail!("hatnd did not stop cleanly ({st})");
-    }
+    let mut opts = opts;
+    let (hatnd, how) = through_hatnd(&format!("{prefix}-a"), &mut opts, true)?;
+    // As deployed before announcements existed: the planner sleeps until the frame.
+    let (unannounced, _) = through_hatnd(&format!("{prefix}-u"), &mut opts, false)?;
 
     let exe = std::env::current_exe().context("finding the current executable")?;
     let raw = raw_floor(&exe, &prefix, "raw", Duration::ZERO, opts.rounds, opts.fill)?;
@@ -135,6 +143,18 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
         compute_p99_us: us(&hatnd.compute, 0.99),
         overhead_p50_us: us(&hatnd.overhead, 0.5),
         overhead_p99_us: us(&hatnd.overhead, 0.99),
+        inbound_p50_us: us(&hatnd.inbound, 0.5),
+        inbound_p99_us: us(&hatnd.inbound, 0.99),
+        outbound_p50_us: us(&hatnd.outbound, 0.5),
+        outbound_p99_us: us(&hatnd.outbound, 0.99),
+        frames_met_awake: hatnd.met_awake,
+        unannounced_latency_p50_us: us(&unannounced.latency, 0.5),
+        unannounced_latency_p99_us: us(&unannounced.latency, 0.99),
+        unannounced_compute_p50_us: us(&unannounced.compute, 0.5),
+        unannounced_overhead_p50_us: us(&unannounced.overhead, 0.5),
+        unannounced_overhead_p99_us: us(&unannounced.overhead, 0.99),
+        unannounced_outbound_p50_us: us(&unannounced.outbound, 0.5),
+        unannounced_outbound_p99_us: us(&unannounced.outbound, 0.99),
         raw_iceoryx2_p50_us: us(&raw, 0.5),
         raw_iceoryx2_p99_us: us(&raw, 0.99),
         raw_iceoryx2_held_p50_us: us(&held, 0.5),
@@ -142,6 +162,36 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
         echo_hold_us: hold.as_nanos() as f64 / 1e3,
         daemon: how,
     })
+}
+
+/// Round trips through a hatnd child under `prefix` that announces its frames or not (the
+/// planner client waiting with its default settings), and how hatnd was started. The child is
+/// stopped before returning, so it does not disturb what is measured next.
+fn through_hatnd(
+    prefix: &str,
+    opts: &mut IpcOptions<'_>,
+    announce: bool,
+) -> anyhow::Result<(HatndHistograms, String)> {
+    let mut extra = vec!["--announce-frames", if announce { "true" } else { "false" }];
+    if opts.adapt {
+        extra.push("--adapt");
+    }
+    let (mut daemon, how) = start_daemon(prefix, opts.map, opts.model, &extra)?;
+    let measured = measure_hatnd(prefix, &mut daemon, opts.rounds, opts.fill);
+    let stopped = daemon.stop();
+    let hatnd = match measured {
+        Ok(h) => h,
+        Err(e) => {
+            return match stopped.filter(|s| !s.success()) {
+                Some(st) => Err(e.context(format!("hatnd exited ({st}); see its error above"))),
+                None => Err(e),
+            };
+        }
+    };
+    if let Some(st) = stopped.filter(|s| !s.success()) {
+        bail!("hatnd did not stop cleanly ({st})");
+    }
+    Ok((hatnd, how))
 }
 
 /// The floor's round trips (minus the echo's own time) through an echo that works for `hold`
@@ -183,6 +233,12 @@ struct HatndHistograms {
     latency: Histogram<u64>,
     compute: Histogram<u64>,
     overhead: Histogram<u64>,
+    /// The overhead's two legs: the snapshot's way in (publish to hatnd taking it) and the
+    /// frame's way out (hatnd publishing it to the planner seeing it).
+    inbound: Histogram<u64>,
+    outbound: Histogram<u64>,
+    /// Measured frames the planner met awake after an announcement.
+    met_awake: u64,
 }
 
 fn measure_hatnd(
@@ -196,8 +252,14 @@ fn measure_hatnd(
         latency: histogram()?,
         compute: histogram()?,
         overhead: histogram()?,
+        inbound: histogram()?,
+        outbound: histogram()?,
+        met_awake: 0,
     };
     for i in 0..WARMUP_ROUNDS + rounds {
+        if i == WARMUP_ROUNDS {
+            h.met_awake = pair.planner.stats().frames_met_awake;
+        }
         let r = pair.round_trip(fill, ANSWER_TIMEOUT);
         let r = match r {
             Ok(r) => r,
@@ -208,9 +270,14 @@ fn measure_hatnd(
             let compute = Duration::from_nanos(r.compute_ns);
             record(&mut h.latency, r.latency)?;
             record(&mut h.compute, compute)?;
-            record(&mut h.overhead, r.latency.saturating_sub(compute))?;
+            let overhead = r.latency.saturating_sub(compute);
+            let outbound = Duration::from_nanos(r.outbound_ns);
+            record(&mut h.overhead, overhead)?;
+            record(&mut h.inbound, overhead.saturating_sub(outbound))?;
+            record(&mut h.outbound, outbound)?;
         }
     }
+    h.met_awake = pair.planner.stats().frames_met_awake - h.met_awake;
     Ok(h)
 }
 
@@ -262,9 +329,12 @@ impl HatnPair {
             }
             match self.planner.wait_next(left) {
                 Ok(Some(f)) if f.source_seq == k => {
+                    let latency = sent.elapsed();
+                    let seen_ns = hatn_types::clock::monotonic_ns();
                     return Ok(Round {
-                        latency: sent.elapsed(),
+                        latency,
                         compute_ns: f.compute_ns,
+                        outbound_ns: seen_ns.saturating_sub(f.published_ns),
                     });
                 }
                 // An older frame (or none yet): keep waiting.
@@ -525,6 +595,7 @@ impl RawPing {
             Some((seen, compute_ns)) => Ok(Round {
                 latency: seen - sent,
                 compute_ns,
+                outbound_ns: 0,
             }),
             None => match self.echo.exited() {
                 Some(st) => bail!("the echo process exited ({st})"),

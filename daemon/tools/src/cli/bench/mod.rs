@@ -664,18 +664,32 @@ pub fn table(r: &BenchReport) -> String {
     }
     if let Some(i) = &r.ipc {
         out += &format!(
-            "IPC ({} vehicles, {} rounds): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us; raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
+            "IPC ({} vehicles, {} rounds): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us; {} frames met awake); raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
             r.stage_vehicles,
             i.rounds,
             i.latency_p50_us,
             i.latency_p99_us,
             i.overhead_p50_us,
             i.overhead_p99_us,
+            i.inbound_p50_us,
+            i.inbound_p99_us,
+            i.outbound_p50_us,
+            i.outbound_p99_us,
+            i.frames_met_awake,
             i.raw_iceoryx2_p50_us,
             i.raw_iceoryx2_p99_us,
             i.echo_hold_us,
             i.raw_iceoryx2_held_p50_us,
             i.raw_iceoryx2_held_p99_us
+        );
+        out += &format!(
+            "  without announcements (--announce-frames false): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (out {:.0}/{:.0}us)\n",
+            i.unannounced_latency_p50_us,
+            i.unannounced_latency_p99_us,
+            i.unannounced_overhead_p50_us,
+            i.unannounced_overhead_p99_us,
+            i.unannounced_outbound_p50_us,
+            i.unannounced_outbound_p99_us
         );
     }
     out += &format!("wall time {:.1} s\n", r.wall_s);
