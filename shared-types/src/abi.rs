@@ -306,7 +306,19 @@ pub fn constants() -> Vec<Constant> {
             "SERVICE_PREDICTIONS",
             service::PREDICTIONS,
             "Publish-subscribe of PredictionFrame (history 1: a late subscriber gets the \
-             newest frame), plus an event service of the same name notified after every frame.",
+             newest frame), plus an event service of the same name notified after every frame \
+             and shortly before it (event ids FRAME_EVENT_*).",
+        ),
+        count(
+            "FRAME_EVENT_PUBLISHED",
+            service::frame_event::PUBLISHED,
+            "Event id on SERVICE_PREDICTIONS: a frame was published.",
+        ),
+        count(
+            "FRAME_EVENT_SOON",
+            service::frame_event::SOON,
+            "Event id on SERVICE_PREDICTIONS: a frame is about to be published (the daemon is \
+             predicting the tick's last vehicles); stay awake for it to take it at once.",
         ),
         text(
             "SERVICE_HEARTBEAT",

@@ -67,8 +67,14 @@ FRAME_TRUNCATED = 0x00000001
 # Service names, after "<prefix>/". Perception: publish-subscribe of PerceptionSnapshot plus an event service of the same name; notify it after every publish.
 SERVICE_PERCEPTION = "perception"
 
-# Publish-subscribe of PredictionFrame (history 1: a late subscriber gets the newest frame), plus an event service of the same name notified after every frame.
+# Publish-subscribe of PredictionFrame (history 1: a late subscriber gets the newest frame), plus an event service of the same name notified after every frame and shortly before it (event ids FRAME_EVENT_*).
 SERVICE_PREDICTIONS = "predictions"
+
+# Event id on SERVICE_PREDICTIONS: a frame was published.
+FRAME_EVENT_PUBLISHED = 0
+
+# Event id on SERVICE_PREDICTIONS: a frame is about to be published (the daemon is predicting the tick's last vehicles); stay awake for it to take it at once.
+FRAME_EVENT_SOON = 1
 
 # Publish-subscribe of Heartbeat, about every 100 ms and after every frame.
 SERVICE_HEARTBEAT = "heartbeat"

@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import enum
+import os
 import re
 import time
 from typing import Iterator, Optional
@@ -104,6 +105,10 @@ class ClientConfig:
     max_frame_age_s: float = 0.3
     #: Frames more than this many daemon ticks behind the newest heartbeat are stale.
     max_lag_ticks: int = 3
+    #: After the daemon announces a frame (``FRAME_EVENT_SOON``), :meth:`Client.wait_next`
+    #: stays runnable this long at most, polling and yielding its CPU, instead of sleeping
+    #: until the frame's own notification (s); 0 sleeps throughout.
+    spin_for_frame_s: float = 0.002
 
 
 class StaleReason(enum.Enum):
@@ -143,6 +148,8 @@ class ClientStats:
     daemon_restarts: int = 0
     #: Port rebuilds after an IPC error.
     reconnects: int = 0
+    #: Frames :meth:`Client.wait_next` found while staying awake after an announcement.
+    frames_met_awake: int = 0
 
 
 def _view(cls, sample):
@@ -478,6 +485,7 @@ class Client:
         """Waits up to ``timeout_s`` for a frame newer than the last one this call returned;
         None on time-out."""
         deadline = time.monotonic() + max(timeout_s, 0.0)
+        awake_until = None
         while True:
             self._pump()
             key = None
@@ -486,17 +494,30 @@ class Client:
                 key = (f.instance, f.seq)
             if key is not None and key != self._last_returned:
                 self._last_returned = key
+                if awake_until is not None:
+                    self.stats.frames_met_awake += 1
                 return self._held_ref()
             now = time.monotonic()
             if now >= deadline:
                 return None
+            if awake_until is not None and now < awake_until:
+                # Runnable behind the daemon's threads, as the Rust client (see its wait_next).
+                os.sched_yield()
+                continue
+            awake_until = None
             slice_s = max(min(deadline - now, WAIT_SLICE_S), MIN_WAIT_S)
             if self._ports is not None:
                 # Woken by the daemon's notification, or after the slice.
                 try:
-                    self._ports.frame_events.timed_wait(iox2.Duration.from_secs_f64(slice_s))
+                    seen = self._ports.frame_events.timed_wait(
+                        iox2.Duration.from_secs_f64(slice_s)
+                    )
                 except Exception:  # noqa: BLE001
                     self._break_ports("waiting for a frame")
+                    continue
+                announced = any(a.id.as_value == w.FRAME_EVENT_SOON for a in seen)
+                if announced and self._config.spin_for_frame_s > 0:
+                    awake_until = time.monotonic() + self._config.spin_for_frame_s
             else:
                 time.sleep(slice_s)
 

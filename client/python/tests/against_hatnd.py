@@ -97,6 +97,10 @@ def main(prefix: str) -> None:
 
     # Nothing new: wait_next times out with None.
     assert client.wait_next(0.05) is None
+    # hatnd announces every frame (FRAME_EVENT_SOON) before publishing it; a frame the client
+    # was waiting for when it was announced is met awake (how many depends on who ran first).
+    assert (hc.FRAME_EVENT_PUBLISHED, hc.FRAME_EVENT_SOON) == (0, 1)
+    assert 0 <= client.stats.frames_met_awake <= client.stats.frames_received, client.stats
 
     # A mirror of another layout is refused by iceoryx2 itself, with one clear error.
     class OldFrame(ctypes.Structure):
