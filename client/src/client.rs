@@ -159,6 +159,7 @@ impl Client {
 
     /// Waits up to `timeout` for a frame newer than the last one this call returned.
     /// `Ok(None)` on time-out.
+    ///
     /// While the daemon announces its frames, the wait stays runnable from the announcement
     /// to the frame (see [`ClientConfig::spin_for_frame`]).
     pub fn wait_next(&mut self, timeout: Duration) -> Result<Option<FrameRef<'_>>, ClientError> {
