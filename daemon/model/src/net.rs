@@ -293,6 +293,14 @@ impl Edn {
         }
     }
 
+    /// This EDN with a skip path of `weight` and `bias` (as [`Edn::set_skip`] takes them),
+    /// whether or not it had one.
+    pub fn with_skip(mut self, weight: Vec<f32>, bias: Vec<f32>, device: &Device) -> Self {
+        self.skip = Some(LinearConfig::new(T_H * EDN_IN, 2 * T_F).init(device));
+        self.set_skip(weight, bias, device);
+        self
+    }
+
     /// Sets the skip path (`[T_H * EDN_IN, 2 T_F]` row-major, and its bias); a model without
     /// one is left as it is.
     pub fn set_skip(&mut self, weight: Vec<f32>, bias: Vec<f32>, device: &Device) {

@@ -306,6 +306,12 @@ const SKIP_ALPHA: f64 = 1e-6;
 /// linear map of the history to what the future increments add to the current one (the
 /// decoder's starting point). Returns the weight `[T_H * EDN_IN, 2 T_F]` and the bias.
 pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    fit_skip_on(d, None)
+}
+
+/// [`fit_skip`] toward what is left of the targets after `predicted` (per row, the `2 T_F`
+/// increments a trained EDN gives), or, without it, after the current increment.
+fn fit_skip_on(d: &Dataset, predicted: Option<&[f32]>) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     use hatn_core::baselines::ridge::Moments;
     use hatn_core::learned::features::EDN_IN;
     use hatn_types::T_H;
@@ -319,7 +325,11 @@ pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
             *to = f64::from(*v);
         }
         for (k, to) in y.iter_mut().enumerate() {
-            *to = f64::from(d.target[i * q + k] - h[last + k % 2]);
+            let base = match predicted {
+                Some(p) => p[i * q + k],
+                None => h[last + k % 2],
+            };
+            *to = f64::from(d.target[i * q + k] - base);
         }
         m.add(&x, &y);
     }
@@ -363,8 +373,12 @@ pub fn train_from(
     let inner = backend.device();
     let device = inner.clone().autodiff();
     device.seed(config.train.seed);
-    let mut model = Hatn::new(config.clone(), device.clone());
-    if config.edn.skip {
+    let skip_after = config.edn.skip && config.edn.skip_after;
+    // A skip path fitted after training is absent while the EDN trains.
+    let mut training = config.clone();
+    training.edn.skip &= !skip_after;
+    let mut model = Hatn::new(training, device.clone());
+    if config.edn.skip && !skip_after {
         let (w, b) = fit_skip(train)?;
         model.edn.set_skip(w, b, &device);
     }
@@ -502,10 +516,44 @@ pub fn train_from(
         }
     }
 
+    let mut edn_best = best_edn.1;
+    if skip_after {
+        let t0 = Instant::now();
+        let train_goals = sgn_validate(&sgn_valid, train, config, &inner)?.goals;
+        let predicted = edn_predict(&edn_best, train, &train_goals, &inner);
+        let (w, b) = fit_skip_on(train, Some(&predicted))?;
+        edn_best = edn_best.with_skip(w, b, &inner);
+        let ade = edn_validate(&edn_best, val, &val_goals, &inner);
+        let line = EpochLog {
+            stage: "skip_after",
+            epoch: 0,
+            train_loss: f64::NAN,
+            val_loss: ade,
+            val_metric: ade,
+            val_extra: edn_validate(&edn_best, val, &val_true, &inner),
+            best: ade < best_edn.0,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        progress.epoch(&line);
+        log(&line)?;
+    }
+
     Ok(Hatn {
         config: config.clone(),
         sgn: sgn_valid,
-        edn: best_edn.1,
+        edn: edn_best,
         device: inner,
     })
+}
+
+/// The EDN's increments (`2 T_F` per row, row-major) on every row of `d` toward `goal`.
+fn edn_predict(edn: &Edn, d: &Dataset, goal: &[f32], device: &Device) -> Vec<f32> {
+    let all: Vec<usize> = (0..d.n).collect();
+    let mut out = Vec::with_capacity(d.n * 2 * T_F);
+    for chunk in all.chunks(512) {
+        let g: Vec<f32> = chunk.iter().map(|&i| goal[i]).collect();
+        let pred = edn.forward(edn_history(d, chunk, device), vector(g, device));
+        out.extend(pred.into_data().iter::<f32>());
+    }
+    out
 }

@@ -110,10 +110,11 @@ fn tiny_trained(d: &Dataset, seed: u64) -> Hatn {
     tiny_trained_with(d, seed, false)
 }
 
-/// [`tiny_trained`], with the EDN's skip path when `skip`.
+/// [`tiny_trained`], with the EDN's skip path fitted before training when `skip`.
 fn tiny_trained_with(d: &Dataset, seed: u64, skip: bool) -> Hatn {
     let mut cfg = HatnConfig::tiny();
     cfg.edn.skip = skip;
+    cfg.edn.skip_after = false;
     cfg.train.seed = seed;
     cfg.train.sgn_epochs = 1;
     cfg.train.edn_epochs = 1;
@@ -164,6 +165,50 @@ fn the_skip_path_is_fitted_once_and_kept() {
     let shape = [n, 2 * hatn_types::T_F];
     assert_eq!(file.take("edn.skip.weight", &shape).expect("a skip"), w);
     assert_eq!(file.take("edn.skip.bias", &shape[1..]).expect("a bias"), b);
+}
+
+/// `edn.skip_after`: the EDN trains exactly as without a skip path, which is then fitted to
+/// what it leaves; the result saves, reloads and serves as trained.
+#[test]
+fn a_skip_path_fitted_after_training_leaves_the_rest_as_trained() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, rec) = scene(6, 60.0);
+    let d = dataset(&map, &rec, 10);
+    assert!(d.n > 0);
+    let plain = tiny_trained(&d, 17);
+    let mut cfg = plain.config.clone();
+    cfg.edn.skip = true;
+    cfg.edn.skip_after = true;
+    let mut stages = Vec::new();
+    let after = train(&cfg, &d, &d, CpuBackend::Flex, &mut Quiet, &mut |l| {
+        stages.push(l.stage);
+        Ok(())
+    })
+    .expect("training");
+    assert_eq!(stages.last(), Some(&"skip_after"));
+    let (a, mut b) = (
+        plain.weight_file().expect("exporting"),
+        after.weight_file().expect("exporting"),
+    );
+    let n = hatn_types::T_H * hatn_model::features::EDN_IN;
+    let skip = b
+        .take("edn.skip.weight", &[n, 2 * hatn_types::T_F])
+        .expect("a skip");
+    assert!(skip.iter().all(|v| v.is_finite()) && skip.iter().any(|&v| v != 0.0));
+    b.take("edn.skip.bias", &[2 * hatn_types::T_F])
+        .expect("a bias");
+    // Everything else is exactly the EDN (and SGN) trained without a skip path.
+    assert_eq!(a.tensors, b.tensors);
+    let idx: Vec<usize> = (0..d.n.min(64)).collect();
+    assert_served_matches_burn(&after, &d, &idx);
+    let dir = tempfile::tempdir().expect("tempdir");
+    after.save(dir.path()).expect("saving");
+    let back = Hatn::load(dir.path(), CpuBackend::Flex.device()).expect("loading");
+    assert_eq!(back.config, cfg);
+    assert_eq!(
+        after.predict(&d, &idx, 32).expect("predicting"),
+        back.predict(&d, &idx, 32).expect("predicting")
+    );
 }
 
 /// `--sgn-from`: the SGN comes over unchanged and only the EDN trains; an SGN trained with

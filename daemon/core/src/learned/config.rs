@@ -77,14 +77,22 @@ pub struct EdnConfig {
     #[serde(default)]
     pub near_weight: f64,
     /// A linear path from the whole history straight to the 30 increments, added to what the
-    /// decoder predicts (`edn.skip`), fitted by least squares on the training rows and held
-    /// while the rest trains. The recurrent path alone estimates the current speed only to a
-    /// few millimetres per step; a linear map of the past does better on smoothed tracks. Off
-    /// by default: it amplifies position noise (on MA 012–015 with 2 cm of noise added, ADE
-    /// 3 s 2.59 m against 1.57 without it; see the README). false is also what a config
-    /// without the key means.
+    /// decoder predicts and fed back with it (`edn.skip`), fitted by least squares on the
+    /// training rows. The recurrent path alone estimates the current speed only to a few
+    /// millimetres per step; a linear map of the past does better. On by default (fitted
+    /// after training, `skip_after`); false is what a config without the key means.
     #[serde(default)]
     pub skip: bool,
+    /// With `skip`: the skip path is fitted after the EDN has trained without it, on what the
+    /// trained EDN leaves on the training rows (toward the SGN's goals, as served), instead of
+    /// before the EDN trains (then held while it trains). Served the same way. Fitted after,
+    /// it costs less when positions are noisier than those it was fitted on: on MA 012–015
+    /// with 2 cm of noise added, fitted on clean tracks, ADE 3 s 2.07 m against 2.75 fitted
+    /// before and 1.61 without a skip path; fitted on equally noisy tracks, 0.683 against 0.686
+    /// without (see the README). Ignored without `skip`; false is what a config without the
+    /// key means.
+    #[serde(default)]
+    pub skip_after: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -137,7 +145,8 @@ impl Default for HatnConfig {
                 dense: 64,
                 intention: IntentionSignal::GoalTime,
                 near_weight: 30.0,
-                skip: false,
+                skip: true,
+                skip_after: true,
             },
             train: TrainConfig {
                 seed: 1,

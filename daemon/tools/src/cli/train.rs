@@ -18,6 +18,14 @@ use hatn_model::{CpuBackend, Dataset, HatnConfig};
 
 pub const LOG_FILE: &str = "train_log.jsonl";
 
+/// When the EDN's skip path is fitted, if at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SkipFit {
+    After,
+    Before,
+    None,
+}
+
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Lanelet2 map (.osm) of the recordings.
@@ -60,10 +68,11 @@ pub struct TrainArgs {
     /// the EDN: for the EDN's ablations, which do not change the SGN.
     #[arg(long, value_name = "DIR")]
     pub sgn_from: Option<PathBuf>,
-    /// With the EDN's linear skip path from the history to the increments (`edn.skip`):
-    /// better on smoothed tracks, worse on noisy positions (see the README).
-    #[arg(long)]
-    pub skip: bool,
+    /// The EDN's linear skip path from the history to the increments (`edn.skip`,
+    /// `edn.skip_after`): fitted after the EDN has trained without it (the default), before
+    /// (and held while the EDN trains), or none. See the README on position noise.
+    #[arg(long, value_enum)]
+    pub skip: Option<SkipFit>,
     /// CPU backend.
     #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
     pub backend: CpuBackend,
@@ -162,8 +171,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if args.no_temporal {
         config.sgn.temporal = false;
     }
-    if args.skip {
-        config.edn.skip = true;
+    if let Some(fit) = args.skip {
+        config.edn.skip = fit != SkipFit::None;
+        config.edn.skip_after = fit == SkipFit::After;
     }
     if let Some(w) = args.near_weight {
         config.edn.near_weight = w;
