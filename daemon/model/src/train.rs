@@ -489,9 +489,12 @@ pub fn train_from(
         }
     }
 
-    // Stage 3: EDN on the SGN's goals (what it will be served), from the best so far.
+    // The SGN's goals on the training rows (what the EDN will be served), once.
+    let mut train_goals = None;
+    // Stage 3: EDN on the SGN's goals, from the best so far.
     if tc.edn_epochs_predicted_goal > 0 {
-        let train_goals = sgn_validate(&sgn_valid, train, config, &inner)?.goals;
+        let train_goals: &[f32] =
+            train_goals.insert(sgn_validate(&sgn_valid, train, config, &inner)?.goals);
         progress.stage("edn_sgn_goal", tc.edn_epochs_predicted_goal, batches);
         let mut edn_net = best_edn.1.clone().to_device(&device).train();
         let mut optim = adam();
@@ -502,7 +505,7 @@ pub fn train_from(
                 epoch,
                 edn_net,
                 &mut optim,
-                &train_goals,
+                train_goals,
                 lr,
                 best_edn.0,
                 &mut shuffle,
@@ -519,7 +522,10 @@ pub fn train_from(
     let mut edn_best = best_edn.1;
     if skip_after {
         let t0 = Instant::now();
-        let train_goals = sgn_validate(&sgn_valid, train, config, &inner)?.goals;
+        let train_goals = match train_goals {
+            Some(g) => g,
+            None => sgn_validate(&sgn_valid, train, config, &inner)?.goals,
+        };
         let predicted = edn_predict(&edn_best, train, &train_goals, &inner);
         let (w, b) = fit_skip_on(train, Some(&predicted))?;
         edn_best = edn_best.with_skip(w, b, &inner);

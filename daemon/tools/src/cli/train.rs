@@ -21,8 +21,11 @@ pub const LOG_FILE: &str = "train_log.jsonl";
 /// When the EDN's skip path is fitted, if at all.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SkipFit {
+    /// Fitted to what the EDN leaves, after it has trained without one.
     After,
+    /// Fitted to the targets before the EDN trains, and held while it does.
     Before,
+    /// No skip path.
     None,
 }
 
