@@ -87,7 +87,7 @@ pub struct EdnConfig {
     /// trained EDN leaves on the training rows (toward the SGN's goals, as served), instead of
     /// before the EDN trains (then held while it trains). Served the same way. Fitted after,
     /// it costs less when positions are noisier than those it was fitted on: on MA 012–015
-    /// with 2 cm of noise added, fitted on clean tracks, ADE 3 s 2.07 m against 2.75 fitted
+    /// with 2 cm of noise added, fitted on clean tracks, ADE 3 s 2.19 m against 2.75 fitted
     /// before and 1.61 without a skip path; fitted on equally noisy tracks, 0.683 against 0.686
     /// without (see the README). Ignored without `skip`; false is what a config without the
     /// key means.
