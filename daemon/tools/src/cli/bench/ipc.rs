@@ -256,9 +256,11 @@ fn measure_hatnd(
         outbound: histogram()?,
         met_awake: 0,
     };
+    // The planner's count when measuring starts: warm-up frames are not counted.
+    let mut met_in_warm_up = 0;
     for i in 0..WARMUP_ROUNDS + rounds {
         if i == WARMUP_ROUNDS {
-            h.met_awake = pair.planner.stats().frames_met_awake;
+            met_in_warm_up = pair.planner.stats().frames_met_awake;
         }
         let r = pair.round_trip(fill, ANSWER_TIMEOUT);
         let r = match r {
@@ -277,7 +279,7 @@ fn measure_hatnd(
             record(&mut h.outbound, outbound)?;
         }
     }
-    h.met_awake = pair.planner.stats().frames_met_awake - h.met_awake;
+    h.met_awake = pair.planner.stats().frames_met_awake - met_in_warm_up;
     Ok(h)
 }
 
