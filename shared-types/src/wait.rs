@@ -38,6 +38,40 @@ pub fn wait_events_with<S: Service>(
     }
 }
 
+/// [`wait_events_with`] that wakes on time: iceoryx2's own timed wait ends on a socket time-out,
+/// which the kernel rounds up to its tick and beyond (3–10 ms late for 1–50 ms at HZ = 250,
+/// measured); here the listener's descriptor is polled with a high-resolution time-out
+/// (`ppoll`), late by the timer slack only. For waits whose end matters (hatnd waking for a
+/// snapshot due).
+pub fn wait_events_on_time(
+    listener: &Listener<iceoryx2::service::ipc::Service>,
+    timeout: Duration,
+    mut seen: impl FnMut(usize),
+) -> Result<u64, ListenerWaitError> {
+    use iceoryx2::prelude::FileDescriptorBased;
+    let mut on = |a: EventActivation| seen(a.id.as_value());
+    let drained = listener.try_wait(&mut on)?;
+    if drained > 0 || timeout < MIN_TIMED_WAIT {
+        return Ok(drained);
+    }
+    // SAFETY: the listener's own descriptor, open while the listener lives; it is only polled
+    // here, never read or closed.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut poll = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let limit = libc::timespec {
+        tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd and a valid timespec, both outliving the call; no signal mask.
+    // Its result is not needed: readable, timed out and interrupted all end in the try below.
+    let _ = unsafe { libc::ppoll(&mut poll, 1, &limit, std::ptr::null()) };
+    listener.try_wait(on)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -62,6 +96,7 @@ mod tests {
             let listener = event.listener_builder().create().unwrap();
             for ns in [0, 1, 500, 999, 1_000, 20_000] {
                 wait_events(&listener, Duration::from_nanos(ns)).unwrap();
+                wait_events_on_time(&listener, Duration::from_nanos(ns), |_| {}).unwrap();
             }
             let _ = done.send(());
         });
@@ -69,5 +104,41 @@ mod tests {
             finished.recv_timeout(Duration::from_secs(20)).is_ok(),
             "a short wait blocked"
         );
+    }
+
+    /// A notification ends a long wait on time at once, with its id; a wait with nothing to
+    /// wake it ends after its time-out.
+    #[test]
+    fn a_wait_on_time_returns_on_a_notification_or_its_time_out() {
+        let (done, finished) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let node = NodeBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .unwrap();
+            let name = format!("hatn-types-wait-on-time-{}", std::process::id());
+            let event = node
+                .service_builder(&ServiceName::new(&name).unwrap())
+                .event()
+                .open_or_create()
+                .unwrap();
+            let listener = event.listener_builder().create().unwrap();
+            let notifier = event.notifier_builder().create().unwrap();
+            let mut ids = Vec::new();
+            assert_eq!(
+                wait_events_on_time(&listener, Duration::from_millis(5), |id| ids.push(id))
+                    .unwrap(),
+                0
+            );
+            notifier
+                .notify_with_custom_event_id(EventId::new(1))
+                .unwrap();
+            let woken = wait_events_on_time(&listener, Duration::from_secs(60), |id| ids.push(id));
+            let _ = done.send((woken.unwrap(), ids));
+        });
+        let (woken, ids) = finished
+            .recv_timeout(Duration::from_secs(20))
+            .expect("a notified wait did not return");
+        assert_eq!((woken, ids), (1, vec![1]));
     }
 }

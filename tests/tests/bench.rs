@@ -76,7 +76,8 @@ fn bench_reports_every_figure_of_the_full_pipeline() {
     for leg in [
         "inbound_p99_us",
         "outbound_p99_us",
-        "unannounced_overhead_p99_us",
+        "plain_overhead_p99_us",
+        "plain_inbound_p99_us",
     ] {
         assert!(num(ipc, &[leg]).is_finite(), "{leg}");
     }

@@ -98,6 +98,55 @@ fn hatnd_announces_each_frame_before_it_unless_told_not_to() {
     }
 }
 
+/// Each frame's `input_wait_ns` (ms) for snapshots published every `period` through a hatnd
+/// started with `extra`, after the first `warm` (which teach hatnd the period).
+fn input_waits_ms(test: &str, extra: &[&str], period: Duration, warm: u64) -> Vec<f64> {
+    let prefix = unique_prefix(test);
+    let mut d = Daemon::start_with(&prefix, extra);
+    let mut c = connect(&prefix);
+    let mut waits = Vec::new();
+    let start = Instant::now();
+    for seq in 1..=warm + 8 {
+        let due = start + period * seq as u32;
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        let f = frame_for(&mut c, &traffic(seq, 4));
+        if seq > warm {
+            waits.push(f.input_wait_ns as f64 / 1e6);
+        }
+    }
+    drop(c);
+    assert_eq!(d.terminate(Duration::from_secs(10)), Some(0));
+    waits
+}
+
+/// A snapshot due is taken by a hatnd that stayed runnable for it: the queue was found empty
+/// just before (a short `input_wait_ns`), not when hatnd went to sleep a period earlier.
+#[test]
+fn hatnd_polls_for_a_snapshot_around_when_it_is_due_unless_told_not_to() {
+    let period = Duration::from_millis(100);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    // No looks at the input but those for a snapshot due (heartbeats and polls rarer).
+    let rare = ["--heartbeat-ms", "1000", "--poll-ms", "1000"];
+    let polled = input_waits_ms(
+        "pacing",
+        &[&rare[..], &["--spin-for-input-ms", "5"]].concat(),
+        period,
+        6,
+    );
+    let slept = input_waits_ms(
+        "pacing-off",
+        &[&rare[..], &["--spin-for-input-ms", "0"]].concat(),
+        period,
+        6,
+    );
+    // Polled from 5 ms before each is due; asleep since the last frame, about a period.
+    assert!(median(polled.clone()) < 50.0, "polling: {polled:?}");
+    assert!(median(slept.clone()) > 50.0, "sleeping: {slept:?}");
+}
+
 /// Stands in for hatnd's output side (heartbeat, frames, frame events) on its own thread:
 /// for every `()` received, announces a frame, publishes it `gap` later and notifies. Stops
 /// when the sender is dropped.

@@ -4,6 +4,7 @@
 //! a flag (`forget_after_s` <-> `--forget-after-s`) and `hatnd --help` documents both.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
@@ -76,6 +77,12 @@ pub struct Settings {
     /// frame; readers that ignore event ids are woken twice per frame [default: true]
     #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
     pub announce_frames: Option<bool>,
+    /// Stay runnable (polling, yielding the CPU) from this long before the next snapshot is
+    /// due until this long after, so a snapshot on time is taken without a wake-up; due: the
+    /// last one's arrival plus the median of the last 8 periods. At most an eighth of the
+    /// period on each side; 0 sleeps until notified, milliseconds [default: 1]
+    #[arg(long)]
+    pub spin_for_input_ms: Option<f64>,
     /// Compute threads for the tick, 1 or 2 [default: 2]
     #[arg(long)]
     pub threads: Option<usize>,
@@ -175,6 +182,7 @@ impl Settings {
             poll_ms: self.poll_ms.or(lower.poll_ms),
             cleanup_every_s: self.cleanup_every_s.or(lower.cleanup_every_s),
             announce_frames: self.announce_frames.or(lower.announce_frames),
+            spin_for_input_ms: self.spin_for_input_ms.or(lower.spin_for_input_ms),
             threads: self.threads.or(lower.threads),
             parallel_min_agents: self.parallel_min_agents.or(lower.parallel_min_agents),
             max_tracks: self.max_tracks.or(lower.max_tracks),
@@ -205,6 +213,8 @@ pub struct ServiceConfig {
     pub cleanup_every_s: f64,
     /// Whether frames are announced (`frame_event::SOON`) before they are published.
     pub announce_frames: bool,
+    /// How long before and after the next snapshot is due hatnd polls for it (`spin_for_input_ms`).
+    pub spin_for_input: Duration,
     pub log: Option<String>,
     pub engine: EngineConfig,
 }
@@ -248,6 +258,14 @@ impl ServiceConfig {
             poll_ms: s.poll_ms.unwrap_or(20),
             cleanup_every_s: s.cleanup_every_s.unwrap_or(2.0),
             announce_frames: s.announce_frames.unwrap_or(true),
+            spin_for_input: {
+                let ms = s.spin_for_input_ms.unwrap_or(1.0);
+                anyhow::ensure!(
+                    ms.is_finite() && (0.0..=1000.0).contains(&ms),
+                    "spin_for_input_ms = {ms} must be between 0 and 1000"
+                );
+                Duration::from_secs_f64(ms / 1e3)
+            },
             log: s.log,
             engine: EngineConfig {
                 max_tracks: s.max_tracks.unwrap_or(d.max_tracks),

@@ -2,7 +2,9 @@
 //!
 //! Services of one deployment (prefix `P`, see [`hatn_types::service`]):
 //! - `P/perception`: publish-subscribe of [`PerceptionSnapshot`], plus an event service of the
-//!   same name that writers notify so the daemon wakes at once (it also polls every `poll_ms`).
+//!   same name that writers notify so the daemon wakes at once (it also polls every `poll_ms`);
+//!   around the moment the next snapshot is due it stays runnable instead (`spin_for_input_ms`,
+//!   see `pacing`).
 //! - `P/predictions`: publish-subscribe of [`PredictionFrame`] with a history of one, so a
 //!   client that connects or wakes late still borrows the newest frame in place (this is the
 //!   latest-frame query: zero-copy, unlike a blackboard, whose reads copy), plus an event service
@@ -17,6 +19,7 @@
 //! on the stack).
 
 pub mod config;
+mod pacing;
 mod ports;
 
 use std::hash::{BuildHasher, Hasher};
@@ -224,6 +227,7 @@ pub fn serve<P: Predictor>(
     // When the loop last found the input queue empty: whatever it takes later has waited at
     // most since then (the bound each frame carries as `input_wait_ns`).
     let mut last_empty = Instant::now();
+    let mut pacing = pacing::Pacing::new(config.spin_for_input);
 
     loop {
         match node.wait(Duration::ZERO) {
@@ -241,12 +245,22 @@ pub fn serve<P: Predictor>(
         {
             break;
         }
-        let wait = next_heartbeat
-            .saturating_duration_since(Instant::now())
-            .min(poll);
+        let now = Instant::now();
+        let mut wait = next_heartbeat.saturating_duration_since(now).min(poll);
+        if let Some((from, until)) = pacing.window() {
+            if now < from {
+                wait = wait.min(from - now);
+            } else if now < until {
+                poll_for_input(&ports, until.min(now + wait));
+                wait = Duration::ZERO;
+            }
+        }
         // Bounded: a writer that never notifies is still served within `poll_ms`, and
         // heartbeats keep their period while no perception arrives.
-        if let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait) {
+        // On time: a wait for a snapshot due must end before the snapshot lands.
+        if let Err(e) =
+            hatn_types::wait::wait_events_on_time(&ports.perception_events, wait, |_| {})
+        {
             // Interrupted by a signal, or the event side broke: the poll still serves input.
             tracing::debug!(error = ?e, "waiting for perception wake-ups failed");
             std::thread::sleep(wait.min(Duration::from_millis(1)));
@@ -276,6 +290,7 @@ pub fn serve<P: Predictor>(
         let input_wait = taken - last_empty;
         last_empty = taken;
         if let Some(sample) = newest {
+            pacing.arrived(taken);
             let snapshot: &PerceptionSnapshot = sample.payload();
             let published = tick_and_publish(
                 &mut engine,
@@ -340,6 +355,18 @@ pub fn serve<P: Predictor>(
         "hatnd stopped"
     );
     Ok(summary)
+}
+
+/// Stays runnable until a snapshot is queued or `until`, giving the CPU to anything else
+/// runnable between looks: a snapshot that lands meanwhile is taken without a wake-up.
+fn poll_for_input(ports: &ports::Ports, until: Instant) {
+    while Instant::now() < until {
+        // An error is left to the receive that follows.
+        if ports.perception.has_samples().unwrap_or(true) {
+            return;
+        }
+        std::thread::yield_now();
+    }
 }
 
 /// Where and how the service publishes its frames.

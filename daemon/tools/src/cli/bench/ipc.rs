@@ -43,6 +43,9 @@ pub struct IpcOptions<'a> {
     pub adapt: bool,
     /// Measured round trips (after [`WARMUP_ROUNDS`]), through hatnd and through the floor each.
     pub rounds: usize,
+    /// Rounds start this far apart, as perception publishes (zero: each right after the last
+    /// answer).
+    pub period: Duration,
     /// Writes snapshot number k (k = 1, 2, ...; stamps must increase: use k * [`TICK_NS`]).
     pub fill: &'a mut dyn FnMut(u64, &mut PerceptionSnapshot),
 }
@@ -61,7 +64,8 @@ pub struct IpcReport {
     pub overhead_p50_us: f64,
     pub overhead_p99_us: f64,
     /// The overhead's legs: publish to hatnd taking the snapshot (`inbound`), and the frame's
-    /// `published_ns` to the planner seeing it (`outbound`).
+    /// `published_ns` to the planner seeing it (`outbound`). hatnd expects each snapshot (its
+    /// `spin_for_input_ms`), and announces each frame.
     pub inbound_p50_us: f64,
     pub inbound_p99_us: f64,
     pub outbound_p50_us: f64,
@@ -69,15 +73,20 @@ pub struct IpcReport {
     /// Of the measured rounds, those whose frame the planner met awake after hatnd announced
     /// it (`hatn_types::service::frame_event::SOON`).
     pub frames_met_awake: u64,
-    /// The same through a hatnd that does not announce frames (`--announce-frames false`):
-    /// the planner sleeps until each frame's notification.
-    pub unannounced_latency_p50_us: f64,
-    pub unannounced_latency_p99_us: f64,
-    pub unannounced_compute_p50_us: f64,
-    pub unannounced_overhead_p50_us: f64,
-    pub unannounced_overhead_p99_us: f64,
-    pub unannounced_outbound_p50_us: f64,
-    pub unannounced_outbound_p99_us: f64,
+    /// The same through a plain hatnd, as before either existed (`--announce-frames false
+    /// --spin-for-input-ms 0`): it sleeps until each snapshot's notification, the planner until
+    /// each frame's.
+    pub plain_latency_p50_us: f64,
+    pub plain_latency_p99_us: f64,
+    pub plain_compute_p50_us: f64,
+    pub plain_overhead_p50_us: f64,
+    pub plain_overhead_p99_us: f64,
+    pub plain_inbound_p50_us: f64,
+    pub plain_inbound_p99_us: f64,
+    pub plain_outbound_p50_us: f64,
+    pub plain_outbound_p99_us: f64,
+    /// `--ipc-period-ms`: how far apart rounds started (zero: back to back).
+    pub period_ms: f64,
     /// The floor, comparable to the overhead: a raw iceoryx2 round trip with the same payload
     /// types against an echo process, minus the echo's own time from taking the snapshot to
     /// publishing the frame (loaning and zeroing it, as hatnd does inside `compute_ns`).
@@ -123,16 +132,17 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
     let prefix = unique_prefix();
     let mut opts = opts;
     let (hatnd, how) = through_hatnd(&format!("{prefix}-a"), &mut opts, true)?;
-    // As deployed before announcements existed: the planner sleeps until the frame.
-    let (unannounced, _) = through_hatnd(&format!("{prefix}-u"), &mut opts, false)?;
+    // As deployed before either existed: hatnd sleeps until the snapshot, the planner until
+    // the frame.
+    let (plain, _) = through_hatnd(&format!("{prefix}-u"), &mut opts, false)?;
 
     let exe = std::env::current_exe().context("finding the current executable")?;
-    let raw = raw_floor(&exe, &prefix, "raw", Duration::ZERO, opts.rounds, opts.fill)?;
+    let raw = raw_floor(&exe, &prefix, "raw", Duration::ZERO, &mut opts)?;
     // The same echo, busy for hatnd's median compute before it answers: the waiting side then
     // sleeps as long as it does on hatnd, and on a virtual machine an idle vCPU's wake-up
     // costs far more than the transport (that cost is the platform's, not hatnd's).
     let hold = Duration::from_nanos(hatnd.compute.value_at_quantile(0.5));
-    let held = raw_floor(&exe, &prefix, "held", hold, opts.rounds, opts.fill)?;
+    let held = raw_floor(&exe, &prefix, "held", hold, &mut opts)?;
 
     let us = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1e3;
     Ok(IpcReport {
@@ -148,13 +158,16 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
         outbound_p50_us: us(&hatnd.outbound, 0.5),
         outbound_p99_us: us(&hatnd.outbound, 0.99),
         frames_met_awake: hatnd.met_awake,
-        unannounced_latency_p50_us: us(&unannounced.latency, 0.5),
-        unannounced_latency_p99_us: us(&unannounced.latency, 0.99),
-        unannounced_compute_p50_us: us(&unannounced.compute, 0.5),
-        unannounced_overhead_p50_us: us(&unannounced.overhead, 0.5),
-        unannounced_overhead_p99_us: us(&unannounced.overhead, 0.99),
-        unannounced_outbound_p50_us: us(&unannounced.outbound, 0.5),
-        unannounced_outbound_p99_us: us(&unannounced.outbound, 0.99),
+        plain_latency_p50_us: us(&plain.latency, 0.5),
+        plain_latency_p99_us: us(&plain.latency, 0.99),
+        plain_compute_p50_us: us(&plain.compute, 0.5),
+        plain_overhead_p50_us: us(&plain.overhead, 0.5),
+        plain_overhead_p99_us: us(&plain.overhead, 0.99),
+        plain_inbound_p50_us: us(&plain.inbound, 0.5),
+        plain_inbound_p99_us: us(&plain.inbound, 0.99),
+        plain_outbound_p50_us: us(&plain.outbound, 0.5),
+        plain_outbound_p99_us: us(&plain.outbound, 0.99),
+        period_ms: opts.period.as_secs_f64() * 1e3,
         raw_iceoryx2_p50_us: us(&raw, 0.5),
         raw_iceoryx2_p99_us: us(&raw, 0.99),
         raw_iceoryx2_held_p50_us: us(&held, 0.5),
@@ -164,20 +177,24 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
     })
 }
 
-/// Round trips through a hatnd child under `prefix` that announces its frames or not (the
-/// planner client waiting with its default settings), and how hatnd was started. The child is
+/// Round trips through a hatnd child under `prefix` that expects snapshots and announces frames,
+/// or does neither (`helped`; the planner client waits with its default settings), and how
+/// hatnd was started. The child is
 /// stopped before returning, so it does not disturb what is measured next.
 fn through_hatnd(
     prefix: &str,
     opts: &mut IpcOptions<'_>,
-    announce: bool,
+    helped: bool,
 ) -> anyhow::Result<(HatndHistograms, String)> {
-    let mut extra = vec!["--announce-frames", if announce { "true" } else { "false" }];
+    let mut extra = vec!["--announce-frames", if helped { "true" } else { "false" }];
+    if !helped {
+        extra.extend(["--spin-for-input-ms", "0"]);
+    }
     if opts.adapt {
         extra.push("--adapt");
     }
     let (mut daemon, how) = start_daemon(prefix, opts.map, opts.model, &extra)?;
-    let measured = measure_hatnd(prefix, &mut daemon, opts.rounds, opts.fill);
+    let measured = measure_hatnd(prefix, &mut daemon, opts);
     let stopped = daemon.stop();
     let hatnd = match measured {
         Ok(h) => h,
@@ -201,13 +218,14 @@ fn raw_floor(
     prefix: &str,
     leaf: &str,
     hold: Duration,
-    rounds: usize,
-    fill: &mut dyn FnMut(u64, &mut PerceptionSnapshot),
+    opts: &mut IpcOptions<'_>,
 ) -> anyhow::Result<Histogram<u64>> {
     let mut ping = RawPing::start_holding(exe, &format!("{prefix}-{leaf}"), hold)?;
     let mut raw = histogram()?;
-    for i in 0..WARMUP_ROUNDS + rounds {
-        let r = ping.round_trip(fill, ANSWER_TIMEOUT + hold)?;
+    let mut pace = Pace::new(opts.period);
+    for i in 0..WARMUP_ROUNDS + opts.rounds {
+        pace.next();
+        let r = ping.round_trip(opts.fill, ANSWER_TIMEOUT + hold)?;
         if i >= WARMUP_ROUNDS {
             record(
                 &mut raw,
@@ -241,12 +259,37 @@ struct HatndHistograms {
     met_awake: u64,
 }
 
+/// Starts rounds `period` apart (at once when zero, or when a round ran past its start).
+struct Pace {
+    period: Duration,
+    next: Option<Instant>,
+}
+
+impl Pace {
+    fn new(period: Duration) -> Self {
+        Self { period, next: None }
+    }
+
+    /// Sleeps until the next round's start.
+    fn next(&mut self) {
+        if self.period.is_zero() {
+            return;
+        }
+        let now = Instant::now();
+        let at = self.next.map_or(now, |t| t.max(now));
+        if at > now {
+            std::thread::sleep(at - now);
+        }
+        self.next = Some(at + self.period);
+    }
+}
+
 fn measure_hatnd(
     prefix: &str,
     daemon: &mut ChildDaemon,
-    rounds: usize,
-    fill: &mut dyn FnMut(u64, &mut PerceptionSnapshot),
+    opts: &mut IpcOptions<'_>,
 ) -> anyhow::Result<HatndHistograms> {
+    let (rounds, fill) = (opts.rounds, &mut *opts.fill);
     let mut pair = HatnPair::connect(prefix, START_TIMEOUT).context("connecting to hatnd")?;
     let mut h = HatndHistograms {
         latency: histogram()?,
@@ -258,7 +301,9 @@ fn measure_hatnd(
     };
     // The planner's count when measuring starts: warm-up frames are not counted.
     let mut met_in_warm_up = 0;
+    let mut pace = Pace::new(opts.period);
     for i in 0..WARMUP_ROUNDS + rounds {
+        pace.next();
         if i == WARMUP_ROUNDS {
             met_in_warm_up = pair.planner.stats().frames_met_awake;
         }

@@ -68,6 +68,10 @@ pub struct BenchArgs {
     /// iceoryx2 floor each.
     #[arg(long, default_value_t = 500)]
     pub ipc_rounds: usize,
+    /// Start IPC rounds this many milliseconds apart, as perception publishes (100 for 10 Hz);
+    /// 0 starts each right after the last answer.
+    #[arg(long, default_value_t = 0.0)]
+    pub ipc_period_ms: f64,
     /// Skip the IPC measurement.
     #[arg(long, conflicts_with = "ipc_only")]
     pub no_ipc: bool,
@@ -592,6 +596,12 @@ fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<B
             Served::PathCv => (None, false),
         };
         let n = stage_vehicles(&args.vehicles);
+        anyhow::ensure!(
+            args.ipc_period_ms.is_finite() && (0.0..=10_000.0).contains(&args.ipc_period_ms),
+            "--ipc-period-ms {} must be between 0 and 10000",
+            args.ipc_period_ms
+        );
+        let period = std::time::Duration::from_secs_f64(args.ipc_period_ms / 1e3);
         let mut fill = |k: u64, s: &mut PerceptionSnapshot| {
             traffic.fill(s, k, n);
         };
@@ -600,6 +610,7 @@ fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<B
             model,
             adapt,
             rounds: args.ipc_rounds,
+            period,
             fill: &mut fill,
         })?)
     };
@@ -664,9 +675,14 @@ pub fn table(r: &BenchReport) -> String {
     }
     if let Some(i) = &r.ipc {
         out += &format!(
-            "IPC ({} vehicles, {} rounds): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us; {} frames met awake); raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
+            "IPC ({} vehicles, {} rounds{}): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us; {} frames met awake); raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
             r.stage_vehicles,
             i.rounds,
+            if i.period_ms > 0.0 {
+                format!(", {} ms apart", i.period_ms)
+            } else {
+                String::new()
+            },
             i.latency_p50_us,
             i.latency_p99_us,
             i.overhead_p50_us,
@@ -683,13 +699,15 @@ pub fn table(r: &BenchReport) -> String {
             i.raw_iceoryx2_held_p99_us
         );
         out += &format!(
-            "  without announcements (--announce-frames false): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (out {:.0}/{:.0}us)\n",
-            i.unannounced_latency_p50_us,
-            i.unannounced_latency_p99_us,
-            i.unannounced_overhead_p50_us,
-            i.unannounced_overhead_p99_us,
-            i.unannounced_outbound_p50_us,
-            i.unannounced_outbound_p99_us
+            "  plain (--announce-frames false --spin-for-input-ms 0): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us)\n",
+            i.plain_latency_p50_us,
+            i.plain_latency_p99_us,
+            i.plain_overhead_p50_us,
+            i.plain_overhead_p99_us,
+            i.plain_inbound_p50_us,
+            i.plain_inbound_p99_us,
+            i.plain_outbound_p50_us,
+            i.plain_outbound_p99_us
         );
     }
     out += &format!("wall time {:.1} s\n", r.wall_s);
