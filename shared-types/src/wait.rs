@@ -75,48 +75,22 @@ pub fn wait_events_on_time(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iceoryx2::port::notifier::Notifier;
     use iceoryx2::prelude::*;
 
-    /// With iceoryx2's own `timed_wait`, a sub-microsecond timeout never returns; here every
-    /// short one must come back at once.
-    #[test]
-    fn a_wait_shorter_than_a_microsecond_returns() {
+    /// Runs `body` on a thread of its own with a listener and a notifier of a fresh event
+    /// service; its result, or None when it has not returned within 20 s (a wait blocked).
+    fn with_event<T: Send + 'static>(
+        leaf: &str,
+        body: impl FnOnce(&Listener<ipc::Service>, &Notifier<ipc::Service>) -> T + Send + 'static,
+    ) -> Option<T> {
+        let name = format!("hatn-types-{leaf}-{}", std::process::id());
         let (done, finished) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let node = NodeBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()
                 .unwrap();
-            let name = format!("hatn-types-wait-{}", std::process::id());
-            let event = node
-                .service_builder(&ServiceName::new(&name).unwrap())
-                .event()
-                .open_or_create()
-                .unwrap();
-            let listener = event.listener_builder().create().unwrap();
-            for ns in [0, 1, 500, 999, 1_000, 20_000] {
-                wait_events(&listener, Duration::from_nanos(ns)).unwrap();
-                wait_events_on_time(&listener, Duration::from_nanos(ns), |_| {}).unwrap();
-            }
-            let _ = done.send(());
-        });
-        assert!(
-            finished.recv_timeout(Duration::from_secs(20)).is_ok(),
-            "a short wait blocked"
-        );
-    }
-
-    /// A notification ends a long wait on time at once, with its id; a wait with nothing to
-    /// wake it ends after its time-out.
-    #[test]
-    fn a_wait_on_time_returns_on_a_notification_or_its_time_out() {
-        let (done, finished) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let node = NodeBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .unwrap();
-            let name = format!("hatn-types-wait-on-time-{}", std::process::id());
             let event = node
                 .service_builder(&ServiceName::new(&name).unwrap())
                 .event()
@@ -124,21 +98,42 @@ mod tests {
                 .unwrap();
             let listener = event.listener_builder().create().unwrap();
             let notifier = event.notifier_builder().create().unwrap();
+            let _ = done.send(body(&listener, &notifier));
+        });
+        finished.recv_timeout(Duration::from_secs(20)).ok()
+    }
+
+    /// With iceoryx2's own `timed_wait`, a sub-microsecond timeout never returns; here every
+    /// short one must come back at once.
+    #[test]
+    fn a_wait_shorter_than_a_microsecond_returns() {
+        let returned = with_event("wait", |listener, _| {
+            for ns in [0, 1, 500, 999, 1_000, 20_000] {
+                wait_events(listener, Duration::from_nanos(ns)).unwrap();
+                wait_events_on_time(listener, Duration::from_nanos(ns), |_| {}).unwrap();
+            }
+        });
+        assert!(returned.is_some(), "a short wait blocked");
+    }
+
+    /// A notification ends a long wait on time at once, with its id; a wait with nothing to
+    /// wake it ends after its time-out.
+    #[test]
+    fn a_wait_on_time_returns_on_a_notification_or_its_time_out() {
+        let woken = with_event("wait-on-time", |listener, notifier| {
             let mut ids = Vec::new();
-            assert_eq!(
-                wait_events_on_time(&listener, Duration::from_millis(5), |id| ids.push(id))
-                    .unwrap(),
-                0
-            );
+            let timed_out =
+                wait_events_on_time(listener, Duration::from_millis(5), |id| ids.push(id));
             notifier
                 .notify_with_custom_event_id(EventId::new(1))
                 .unwrap();
-            let woken = wait_events_on_time(&listener, Duration::from_secs(60), |id| ids.push(id));
-            let _ = done.send((woken.unwrap(), ids));
+            let woken = wait_events_on_time(listener, Duration::from_secs(60), |id| ids.push(id));
+            (timed_out.unwrap(), woken.unwrap(), ids)
         });
-        let (woken, ids) = finished
-            .recv_timeout(Duration::from_secs(20))
-            .expect("a notified wait did not return");
-        assert_eq!((woken, ids), (1, vec![1]));
+        assert_eq!(
+            woken,
+            Some((0, 1, vec![1])),
+            "a notified wait did not return"
+        );
     }
 }
