@@ -41,8 +41,8 @@ pub fn wait_events_with<S: Service>(
 /// [`wait_events_with`] that wakes on time: iceoryx2's own timed wait ends on a socket time-out,
 /// which the kernel rounds up to its tick and beyond (3–10 ms late for 1–50 ms at HZ = 250,
 /// measured); here the listener's descriptor is polled with a high-resolution time-out
-/// (`ppoll`), late by the timer slack only. For waits whose end matters (hatnd waking for a
-/// snapshot due).
+/// (`ppoll`), late by the timer slack and the wake-up only (about 0.2 ms on that VM). For
+/// waits whose end matters (hatnd waking for a snapshot due).
 pub fn wait_events_on_time(
     listener: &Listener<iceoryx2::service::ipc::Service>,
     timeout: Duration,
