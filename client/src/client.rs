@@ -195,10 +195,9 @@ impl Client {
                     let mut announced = false;
                     // Woken by the daemon's notification, or after the slice (never unbounded:
                     // see hatn_types::wait).
-                    let waited =
-                        hatn_types::wait::wait_events_on_time(&p.frame_events, slice, |id| {
-                            announced |= id == service::frame_event::SOON;
-                        });
+                    let waited = hatn_types::wait::wait_events_with(&p.frame_events, slice, |id| {
+                        announced |= id == service::frame_event::SOON;
+                    });
                     if waited.is_err() {
                         self.break_ports("waiting for a frame");
                     } else if announced && !self.config.spin_for_frame.is_zero() {

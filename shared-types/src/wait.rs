@@ -1,57 +1,39 @@
-//! Waiting on an iceoryx2 listener with a real bound.
+//! Waiting on an iceoryx2 listener with a real bound, ended on time.
 //!
 //! In iceoryx2 0.10, `Listener::timed_wait` ends in a socket receive whose `SO_RCVTIMEO` is the
 //! timeout truncated to whole microseconds; under 1 µs that is zero, which the kernel reads as
-//! "wait forever". A remaining time computed as `deadline - now` can be that small, so every
-//! wait in hatn goes through [`wait_events`], which turns such a wait into a non-blocking try.
+//! "wait forever". And above it, the kernel rounds a socket time-out up to its tick and beyond:
+//! 1–50 ms waits ended 3–10 ms late at HZ = 250 (measured), so a planner's `wait_next(timeout)`
+//! came back 4–13 ms after its time-out. Every wait in hatn goes through [`wait_events`]
+//! instead: it polls the listener's descriptor with a high-resolution time-out (`ppoll`, late by
+//! the timer slack and the wake-up only: about 0.2 ms on that VM) and never blocks on a time-out
+//! under a microsecond.
 
 use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::prelude::EventActivation;
-use iceoryx2::service::Service;
-
-/// Shortest timeout handed to `timed_wait`; anything shorter becomes a `try_wait`.
-pub const MIN_TIMED_WAIT: Duration = Duration::from_micros(1);
+use iceoryx2::prelude::{EventActivation, FileDescriptorBased};
+use iceoryx2::service::ipc;
 
 /// Waits at most `timeout` for notifications on `listener` (returns at once when there are
 /// some), draining them; returns how many arrived. Never blocks longer than `timeout` plus
 /// the kernel's timer slack.
-pub fn wait_events<S: Service>(
-    listener: &Listener<S>,
+pub fn wait_events(
+    listener: &Listener<ipc::Service>,
     timeout: Duration,
 ) -> Result<u64, ListenerWaitError> {
     wait_events_with(listener, timeout, |_| {})
 }
 
 /// [`wait_events`], calling `seen` with the id of every notification it drains.
-pub fn wait_events_with<S: Service>(
-    listener: &Listener<S>,
+pub fn wait_events_with(
+    listener: &Listener<ipc::Service>,
     timeout: Duration,
     mut seen: impl FnMut(usize),
 ) -> Result<u64, ListenerWaitError> {
-    let on = |a: EventActivation| seen(a.id.as_value());
-    if timeout < MIN_TIMED_WAIT {
-        listener.try_wait(on)
-    } else {
-        listener.timed_wait(on, timeout)
-    }
-}
-
-/// [`wait_events_with`] that wakes on time: iceoryx2's own timed wait ends on a socket time-out,
-/// which the kernel rounds up to its tick and beyond (3–10 ms late for 1–50 ms at HZ = 250,
-/// measured); here the listener's descriptor is polled with a high-resolution time-out
-/// (`ppoll`), late by the timer slack and the wake-up only (about 0.2 ms on that VM). For
-/// waits whose end matters (hatnd waking for a snapshot due).
-pub fn wait_events_on_time(
-    listener: &Listener<iceoryx2::service::ipc::Service>,
-    timeout: Duration,
-    mut seen: impl FnMut(usize),
-) -> Result<u64, ListenerWaitError> {
-    use iceoryx2::prelude::FileDescriptorBased;
     let mut on = |a: EventActivation| seen(a.id.as_value());
     let drained = listener.try_wait(&mut on)?;
-    if drained > 0 || timeout < MIN_TIMED_WAIT {
+    if drained > 0 || timeout.is_zero() {
         return Ok(drained);
     }
     // SAFETY: the listener's own descriptor, open while the listener lives; it is only polled
@@ -110,24 +92,22 @@ mod tests {
         let returned = with_event("wait", |listener, _| {
             for ns in [0, 1, 500, 999, 1_000, 20_000] {
                 wait_events(listener, Duration::from_nanos(ns)).unwrap();
-                wait_events_on_time(listener, Duration::from_nanos(ns), |_| {}).unwrap();
             }
         });
         assert!(returned.is_some(), "a short wait blocked");
     }
 
-    /// A notification ends a long wait on time at once, with its id; a wait with nothing to
-    /// wake it ends after its time-out.
+    /// A notification ends a long wait at once, with its id; a wait with nothing to wake it
+    /// ends after its time-out.
     #[test]
-    fn a_wait_on_time_returns_on_a_notification_or_its_time_out() {
-        let woken = with_event("wait-on-time", |listener, notifier| {
+    fn a_wait_returns_on_a_notification_or_its_time_out() {
+        let woken = with_event("wait-woken", |listener, notifier| {
             let mut ids = Vec::new();
-            let timed_out =
-                wait_events_on_time(listener, Duration::from_millis(5), |id| ids.push(id));
+            let timed_out = wait_events_with(listener, Duration::from_millis(5), |id| ids.push(id));
             notifier
                 .notify_with_custom_event_id(EventId::new(1))
                 .unwrap();
-            let woken = wait_events_on_time(listener, Duration::from_secs(60), |id| ids.push(id));
+            let woken = wait_events_with(listener, Duration::from_secs(60), |id| ids.push(id));
             (timed_out.unwrap(), woken.unwrap(), ids)
         });
         assert_eq!(

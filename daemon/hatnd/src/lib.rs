@@ -257,10 +257,8 @@ pub fn serve<P: Predictor>(
         }
         // Bounded: a writer that never notifies is still served within `poll_ms`, and
         // heartbeats keep their period while no perception arrives.
-        // On time: a wait for a snapshot due must end before the snapshot lands.
-        if let Err(e) =
-            hatn_types::wait::wait_events_on_time(&ports.perception_events, wait, |_| {})
-        {
+        // On time (see hatn_types::wait): a wait for a snapshot due must end before it lands.
+        if let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait) {
             // Interrupted by a signal, or the event side broke: the poll still serves input.
             tracing::debug!(error = ?e, "waiting for perception wake-ups failed");
             std::thread::sleep(wait.min(Duration::from_millis(1)));

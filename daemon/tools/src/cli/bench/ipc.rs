@@ -179,8 +179,8 @@ pub fn measure_ipc(opts: IpcOptions<'_>) -> anyhow::Result<IpcReport> {
 
 /// Round trips through a hatnd child under `prefix` that expects snapshots and announces frames,
 /// or does neither (`helped`; the planner client waits with its default settings), and how
-/// hatnd was started. The child is
-/// stopped before returning, so it does not disturb what is measured next.
+/// hatnd was started. The child is stopped before returning, so it does not disturb what is
+/// measured next.
 fn through_hatnd(
     prefix: &str,
     opts: &mut IpcOptions<'_>,
