@@ -20,6 +20,8 @@ pub struct Pacing {
     last: Option<Instant>,
     periods: [Duration; PERIODS],
     seen: usize,
+    /// The median of the last periods, once [`MIN_PERIODS`] were seen.
+    period: Option<Duration>,
 }
 
 impl Pacing {
@@ -30,6 +32,7 @@ impl Pacing {
             last: None,
             periods: [Duration::ZERO; PERIODS],
             seen: 0,
+            period: None,
         }
     }
 
@@ -38,19 +41,14 @@ impl Pacing {
         if let Some(last) = self.last {
             self.periods[self.seen % PERIODS] = at.saturating_duration_since(last);
             self.seen += 1;
+            if self.seen >= MIN_PERIODS {
+                let n = self.seen.min(PERIODS);
+                let mut sorted = self.periods;
+                sorted[..n].sort_unstable();
+                self.period = Some(sorted[n / 2]);
+            }
         }
         self.last = Some(at);
-    }
-
-    /// The median of the last periods, once enough were seen.
-    pub fn period(&self) -> Option<Duration> {
-        if self.seen < MIN_PERIODS {
-            return None;
-        }
-        let n = self.seen.min(PERIODS);
-        let mut sorted = self.periods;
-        sorted[..n].sort_unstable();
-        Some(sorted[n / 2])
     }
 
     /// Where to poll instead of sleeping: from the window's start to its end, around the time
@@ -59,7 +57,7 @@ impl Pacing {
         if self.spin.is_zero() {
             return None;
         }
-        let (last, period) = (self.last?, self.period()?);
+        let (last, period) = (self.last?, self.period?);
         let half = self.spin.min(period / MAX_SHARE);
         let due = last + period;
         Some((due.checked_sub(half).unwrap_or(due), due + half))
@@ -83,7 +81,7 @@ mod tests {
             assert_eq!(p.window(), None, "too few periods yet");
         }
         p.arrived(t0 + ms(300));
-        assert_eq!(p.period(), Some(ms(100)));
+        assert_eq!(p.period, Some(ms(100)));
         assert_eq!(p.window(), Some((t0 + ms(399), t0 + ms(401))));
     }
 
@@ -100,7 +98,7 @@ mod tests {
         t += ms(3000);
         p.arrived(t);
         p.arrived(t);
-        assert_eq!(p.period(), Some(ms(100)));
+        assert_eq!(p.period, Some(ms(100)));
         assert_eq!(p.window(), Some((t + ms(99), t + ms(101))));
     }
 
