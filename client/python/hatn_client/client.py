@@ -57,8 +57,6 @@ __all__ = [
 WAIT_SLICE_S = 0.020
 #: Least time between two attempts to rebuild broken ports (s).
 REBUILD_INTERVAL_S = 0.100
-#: Shortest listener wait: iceoryx2 0.10 blocks forever on a time-out under 1 us.
-MIN_WAIT_S = 0.001
 
 
 class ClientError(Exception):
@@ -342,14 +340,38 @@ _NOT_YET = {
 
 
 class _Ports:
-    __slots__ = ("predictions", "frame_events", "heartbeat", "perception", "notifier")
+    __slots__ = (
+        "predictions",
+        "frame_guard",
+        "waitset",
+        "frame_events",
+        "heartbeat",
+        "perception",
+        "notifier",
+    )
 
-    def __init__(self, predictions, frame_events, heartbeat):
+    def __init__(self, predictions, frame_events, waitset, frame_guard, heartbeat):
         self.predictions = predictions
         self.frame_events = frame_events
+        #: The WaitSet that waits for ``frame_events`` (see Client.wait_next), and the guard
+        #: that keeps the listener attached to it.
+        self.waitset = waitset
+        self.frame_guard = frame_guard
         self.heartbeat = heartbeat
         self.perception = None
         self.notifier = None
+
+    def release(self) -> None:
+        """Detaches the listener from the WaitSet and releases both now; the other ports go
+        with the last reference to this object."""
+        guard, self.frame_guard = self.frame_guard, None
+        waitset, self.waitset = self.waitset, None
+        for obj in (guard, waitset):  # the guard first: it works on the WaitSet
+            if obj is not None:
+                try:
+                    obj.delete()
+                except Exception:  # noqa: BLE001 - released either way
+                    pass
 
 
 def _open_pubsub(node, prefix: str, leaf: str, payload):
@@ -384,9 +406,21 @@ def _open_ports(node, prefix: str) -> Optional[_Ports]:
     if events is None:
         return None
     try:
+        listener = events.listener_builder().create()
+        # wait_next waits through a WaitSet with the listener attached, not with the listener's
+        # own timed_wait: that ends on a socket time-out the kernel rounds to its tick, 2-11 ms
+        # late at HZ = 250. Signal handling off: a library must not take the application's
+        # SIGINT/SIGTERM (a Ctrl-C stays Python's KeyboardInterrupt).
+        waitset = (
+            iox2.WaitSetBuilder.new()
+            .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+            .create(iox2.ServiceType.Ipc)
+        )
         return _Ports(
             predictions=pred.subscriber_builder().create(),
-            frame_events=events.listener_builder().create(),
+            frame_events=listener,
+            waitset=waitset,
+            frame_guard=waitset.attach_notification(listener),
             heartbeat=hb.subscriber_builder().create(),
         )
     except Exception as e:  # noqa: BLE001
@@ -483,7 +517,8 @@ class Client:
 
     def wait_next(self, timeout_s: float) -> Optional[FrameRef]:
         """Waits up to ``timeout_s`` for a frame newer than the last one this call returned;
-        None on time-out."""
+        None on time-out, which ends on time (0.1-0.2 ms after it). A Ctrl-C raises
+        KeyboardInterrupt out of the wait; a signal whose handler returns does not end it."""
         deadline = time.monotonic() + max(timeout_s, 0.0)
         awake_until = None
         while True:
@@ -505,20 +540,34 @@ class Client:
                 os.sched_yield()
                 continue
             awake_until = None
-            slice_s = max(min(deadline - now, WAIT_SLICE_S), MIN_WAIT_S)
-            if self._ports is not None:
-                # Woken by the daemon's notification, or after the slice.
+            slice_s = min(deadline - now, WAIT_SLICE_S)
+            # The WaitSet waits in epoll_wait, whose time-out is whole milliseconds rounded up:
+            # the slice is cut down to whole milliseconds so it ends on time. (Time-outs of 0
+            # and under 1 us return, unlike Listener.timed_wait's, so no least wait is needed.)
+            slice_ms = int(slice_s * 1e3)
+            ports = self._ports
+            if ports is not None and slice_ms > 0:
+                # Woken by the daemon's notification, or at the slice's end.
                 try:
-                    seen = self._ports.frame_events.timed_wait(
-                        iox2.Duration.from_secs_f64(slice_s)
+                    ready, _ = ports.waitset.wait_and_process_with_timeout(
+                        iox2.Duration.from_millis(slice_ms)
                     )
+                    # The WaitSet only reports readiness: drain the notifications (or the
+                    # next wait wakes at once) and read their ids.
+                    seen = ports.frame_events.try_wait() if ready else ()
                 except Exception:  # noqa: BLE001
                     self._break_ports("waiting for a frame")
                     continue
+                # Its WaitSetRunResult is not needed: without signal handling it is Interrupt
+                # only after a signal whose Python handler returned (a Ctrl-C has raised
+                # KeyboardInterrupt out of the call instead), and the loop just waits on.
                 announced = any(a.id.as_value == w.FRAME_EVENT_SOON for a in seen)
                 if announced and self._config.spin_for_frame_s > 0:
                     awake_until = time.monotonic() + self._config.spin_for_frame_s
             else:
+                # No ports, or under 1 ms left, which a WaitSet cannot end on time: sleep it
+                # (time.sleep ends on time), then poll; a frame published meanwhile is taken
+                # by the pump above, at most that sub-millisecond rest late.
                 time.sleep(slice_s)
 
     # -- writing ------------------------------------------------------------------------------
@@ -684,7 +733,9 @@ class Client:
             self._node.try_cleanup_dead_nodes()
 
     def _break_ports(self, what: str) -> None:
-        self._ports = None
+        ports, self._ports = self._ports, None
+        if ports is not None:
+            ports.release()
 
     def _ensure_ports(self) -> None:
         """Rebuilds the ports after an error, at most every REBUILD_INTERVAL_S, without waiting."""
@@ -704,7 +755,9 @@ class Client:
     def close(self) -> None:
         """Releases the held frame and every port (also done when the client is collected)."""
         self._held = None
-        self._ports = None
+        ports, self._ports = self._ports, None
+        if ports is not None:
+            ports.release()
 
     def __enter__(self) -> "Client":
         return self

@@ -8,7 +8,10 @@ Exits 0 when every check passes; each failed check raises with a message.
 
 import ctypes
 import os
+import signal
 import sys
+import threading
+import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -95,8 +98,66 @@ def main(prefix: str) -> None:
     assert abs(hc.points(f.get(7))[-1, 1] - (-4.0 + 15.0)) < 1e-3
     f = None
 
-    # Nothing new: wait_next times out with None.
-    assert client.wait_next(0.05) is None
+    # Nothing new: wait_next times out with None, and does return, for time-outs under 1 us
+    # and 1 ms too (no timing asserted beyond "well under a second": timings belong in benches).
+    for timeout_s in (0.05, 0.0, 1e-9, 5e-7, 0.0015):
+        t0 = time.monotonic()
+        assert client.wait_next(timeout_s) is None
+        took = time.monotonic() - t0
+        assert took < 1.0, f"wait_next({timeout_s}) took {took:.3f} s"
+
+    # A frame published while wait_next waits is returned by that wait. A second client (a
+    # Client is not thread-safe) sends the snapshot from another thread, 0.2 s into the wait.
+    writer = hc.connect(prefix, timeout_s=20.0)
+    seq += 1
+    waiting = threading.Event()
+
+    def publish_later(seq=seq):
+        waiting.wait()
+        time.sleep(0.2)
+        loan = writer.loan_snapshot(seq, seq * TICK_NS)
+        assert loan.push(track_id=8, kind=hc.KIND_CAR, x=0.0, y=8.0, vx=5.0, length=4.5,
+                         width=1.8)
+        loan.send()
+
+    publisher = threading.Thread(target=publish_later)
+    publisher.start()
+    waiting.set()
+    f = client.wait_next(20.0)
+    publisher.join()
+    writer.close()
+    assert f is not None and f.source_seq == seq, f
+    assert [x.track_id for x in f.agents()] == [8]
+    f = None
+
+    # A signal whose Python handler returns does not end the wait or break the ports; a Ctrl-C
+    # (SIGINT) raises KeyboardInterrupt out of it, and the client goes on working.
+    reconnects = client.stats.reconnects
+    main_thread = threading.main_thread().ident
+    seen = []
+    old_usr1 = signal.signal(signal.SIGUSR1, lambda sig, frame: seen.append(sig))
+
+    def signal_later(sig):
+        time.sleep(0.1)
+        signal.pthread_kill(main_thread, sig)
+
+    try:
+        threading.Thread(target=signal_later, args=(signal.SIGUSR1,)).start()
+        assert client.wait_next(0.3) is None
+        assert seen == [signal.SIGUSR1], seen
+    finally:
+        signal.signal(signal.SIGUSR1, old_usr1)
+    threading.Thread(target=signal_later, args=(signal.SIGINT,)).start()
+    t0 = time.monotonic()
+    try:
+        client.wait_next(30.0)
+        raise AssertionError("wait_next ran through a SIGINT")
+    except KeyboardInterrupt:
+        pass
+    took = time.monotonic() - t0
+    assert took < 10.0, f"a SIGINT ended wait_next(30) after {took:.3f} s"
+    assert client.stats.reconnects == reconnects, client.stats
+    assert client.daemon_alive() and client.wait_next(0.05) is None
     # hatnd announces every frame (FRAME_EVENT_SOON) before publishing it; a frame the client
     # was waiting for when it was announced is met awake (how many depends on who ran first).
     assert (hc.FRAME_EVENT_PUBLISHED, hc.FRAME_EVENT_SOON) == (0, 1)
