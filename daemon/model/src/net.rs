@@ -22,6 +22,7 @@
 //! constant speed along the path the starting point). No dropout: the data are plenty and
 //! training stays deterministic.
 
+use burn::module::Param;
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::gru::{Gru, GruConfig};
 use burn::nn::{Initializer, Linear, LinearConfig};
@@ -184,7 +185,12 @@ impl Edn {
         if let Some(skip) = &self.skip {
             export_linear(w, "edn.skip", skip)?;
         }
-        export_linear(w, "edn.output", &self.output)
+        export_linear(w, "edn.output", &self.output)?;
+        if let Some(gain) = &self.gain {
+            let (shape, v) = values(gain.val())?;
+            w.insert("edn.gain", shape, v);
+        }
+        Ok(())
     }
 }
 
@@ -195,6 +201,11 @@ fn values<const D: usize>(t: Tensor<D>) -> anyhow::Result<(Vec<usize>, Vec<f32>)
         .try_to_vec::<f32>()
         .map_err(|e| anyhow::anyhow!("reading a weight: {e:?}"))?;
     Ok((shape, v))
+}
+
+/// A parameter no gradient reaches (fitted by least squares, not trained).
+fn fixed<const D: usize>(t: Tensor<D>) -> Param<Tensor<D>> {
+    Param::from_tensor(t).set_require_grad(false)
 }
 
 fn export_linear(w: &mut WeightFile, name: &str, l: &Linear) -> anyhow::Result<()> {
@@ -269,6 +280,9 @@ pub struct Edn {
     output: Linear,
     /// The history's linear path to the increments (`EdnConfig::skip`), from zero.
     skip: Option<Linear>,
+    /// Per step and coordinate, how much of the decoder's change of the increment is kept
+    /// (`[T_F * 2]`, `EdnConfig::skip_gain`), fitted with the skip path; none: all of it.
+    gain: Option<Param<Tensor<1>>>,
     /// Intention inputs of the decoder (off: fed as zeros).
     goal_input: bool,
     time_input: bool,
@@ -288,16 +302,28 @@ impl Edn {
                     .with_initializer(Initializer::Zeros)
                     .init(device)
             }),
+            // One until training sets it (`Edn::with_skip`).
+            gain: c
+                .skip_gain
+                .then(|| fixed(Tensor::<1>::ones([2 * T_F], device))),
             goal_input: c.intention.goal(),
             time_input: c.intention.time(),
         }
     }
 
     /// This EDN with a skip path of `weight` and `bias` (as [`Edn::set_skip`] takes them),
-    /// whether or not it had one.
-    pub fn with_skip(mut self, weight: Vec<f32>, bias: Vec<f32>, device: &Device) -> Self {
+    /// whether or not it had one, and the gains `gain` (`[T_F * 2]`) on the decoder's changes
+    /// (none: the decoder's changes kept whole).
+    pub fn with_skip(
+        mut self,
+        weight: Vec<f32>,
+        bias: Vec<f32>,
+        gain: Option<Vec<f32>>,
+        device: &Device,
+    ) -> Self {
         self.skip = Some(LinearConfig::new(T_H * EDN_IN, 2 * T_F).init(device));
         self.set_skip(weight, bias, device);
+        self.gain = gain.map(|g| fixed(Tensor::from_data(TensorData::new(g, [2 * T_F]), device)));
         self
     }
 
@@ -340,8 +366,13 @@ impl Edn {
             };
             y.reshape([b, T_F, 2])
         });
+        let gain: Option<Tensor<2>> = self
+            .gain
+            .as_ref()
+            .map(|g| g.val().detach().reshape([T_F, 2]));
         // The current increment (last past step, channels ds, dd) starts the decoding.
         let mut prev: Tensor<2> = history.slice(s![.., t - 1, 0..2]).reshape([b, 2]);
+        let start = prev.clone();
         // The decoder's running increment; what it is fed back (`prev`) adds the skip path.
         let mut chain = prev.clone();
         let mut outs = Vec::with_capacity(T_F);
@@ -364,9 +395,17 @@ impl Edn {
             // along the path, so the network only learns the change (and the first steps, where
             // motion is nearly constant, start right).
             chain = chain + self.output.forward(y).mul_scalar(RESIDUAL_SCALE);
-            let y = match &skip {
-                Some(skip) => chain.clone() + skip.clone().slice(s![.., k, ..]).reshape([b, 2]),
+            // What is kept of the decoder's change since the start.
+            let kept = match &gain {
+                Some(g) => {
+                    start.clone()
+                        + (chain.clone() - start.clone()) * g.clone().slice(s![k..k + 1, ..])
+                }
                 None => chain.clone(),
+            };
+            let y = match &skip {
+                Some(skip) => kept + skip.clone().slice(s![.., k, ..]).reshape([b, 2]),
+                None => kept,
             };
             outs.push(y.clone());
             prev = y;

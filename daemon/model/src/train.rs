@@ -309,6 +309,53 @@ pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     fit_skip_on(d, None)
 }
 
+/// A skip path fitted after training: its weight `[T_H * EDN_IN, 2 T_F]` and bias, and with
+/// `EdnConfig::skip_gain` the gains `[2 T_F]` on the decoder's changes.
+pub type FittedSkip = (Vec<f32>, Vec<f32>, Option<Vec<f32>>);
+
+/// The skip path fitted to the targets of `d` with the trained EDN's increments `predicted`
+/// (per row, `2 T_F`): plain, toward what the EDN leaves, or with `gain`, each increment
+/// column `k` as the current increment plus `g_k` times the EDN's change of it plus the skip
+/// path, `g_k` fitted with the skip path's weights by the same least squares (one solve per
+/// column, as each column has its own EDN change).
+pub fn fit_skip_after(d: &Dataset, predicted: &[f32], gain: bool) -> anyhow::Result<FittedSkip> {
+    use hatn_core::baselines::ridge::Moments;
+    use hatn_core::learned::features::EDN_IN;
+    use hatn_types::T_H;
+    if !gain {
+        let (w, b) = fit_skip_on(d, Some(predicted))?;
+        return Ok((w, b, None));
+    }
+    let (p, q) = (T_H * EDN_IN, 2 * T_F);
+    let last = (T_H - 1) * EDN_IN;
+    let mut columns: Vec<Moments> = (0..q).map(|_| Moments::new(p + 1, 1)).collect();
+    let mut x = vec![0.0; p + 1];
+    for i in 0..d.n {
+        let h = &d.edn[i * p..(i + 1) * p];
+        for (to, v) in x.iter_mut().zip(h) {
+            *to = f64::from(*v);
+        }
+        for (k, m) in columns.iter_mut().enumerate() {
+            let current = h[last + k % 2];
+            x[p] = f64::from(predicted[i * q + k] - current);
+            m.add(&x, &[f64::from(d.target[i * q + k] - current)]);
+        }
+    }
+    let (mut weight, mut bias, mut gains) = (vec![0.0f32; p * q], vec![0.0f32; q], vec![0.0; q]);
+    for (k, m) in columns.iter().enumerate() {
+        let fit = m
+            .solve(SKIP_ALPHA)
+            .map_err(|e| anyhow::anyhow!("fitting the EDN skip path's column {k}: {e:?}"))?;
+        let (a, c) = fit.raw();
+        for i in 0..p {
+            weight[i * q + k] = a[i] as f32;
+        }
+        gains[k] = a[p] as f32;
+        bias[k] = c[0] as f32;
+    }
+    Ok((weight, bias, Some(gains)))
+}
+
 /// [`fit_skip`] toward what is left of the targets after `predicted` (per row, the `2 T_F`
 /// increments a trained EDN gives), or, without it, after the current increment.
 fn fit_skip_on(d: &Dataset, predicted: Option<&[f32]>) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
@@ -377,6 +424,7 @@ pub fn train_from(
     // A skip path fitted after training is absent while the EDN trains.
     let mut training = config.clone();
     training.edn.skip &= !skip_after;
+    training.edn.skip_gain &= !skip_after;
     let mut model = Hatn::new(training, device.clone());
     if config.edn.skip && !skip_after {
         let (w, b) = fit_skip(train)?;
@@ -527,8 +575,8 @@ pub fn train_from(
             None => sgn_validate(&sgn_valid, train, config, &inner)?.goals,
         };
         let predicted = edn_predict(&edn_best, train, &train_goals, &inner);
-        let (w, b) = fit_skip_on(train, Some(&predicted))?;
-        edn_best = edn_best.with_skip(w, b, &inner);
+        let (w, b, gain) = fit_skip_after(train, &predicted, config.edn.skip_gain)?;
+        edn_best = edn_best.with_skip(w, b, gain, &inner);
         let ade = edn_validate(&edn_best, val, &val_goals, &inner);
         let line = EpochLog {
             stage: "skip_after",

@@ -115,6 +115,7 @@ fn tiny_trained_with(d: &Dataset, seed: u64, skip: bool) -> Hatn {
     let mut cfg = HatnConfig::tiny();
     cfg.edn.skip = skip;
     cfg.edn.skip_after = false;
+    cfg.edn.skip_gain = false;
     cfg.train.seed = seed;
     cfg.train.sgn_epochs = 1;
     cfg.train.edn_epochs = 1;
@@ -167,8 +168,9 @@ fn the_skip_path_is_fitted_once_and_kept() {
     assert_eq!(file.take("edn.skip.bias", &shape[1..]).expect("a bias"), b);
 }
 
-/// `edn.skip_after`: the EDN trains exactly as without a skip path, which is then fitted to
-/// what it leaves; the result saves, reloads and serves as trained.
+/// `edn.skip_after` (with `skip_gain`): the EDN trains exactly as without a skip path, which
+/// is then fitted with the gains to what it leaves; the result saves, reloads and serves as
+/// trained.
 #[test]
 fn a_skip_path_fitted_after_training_leaves_the_rest_as_trained() {
     let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
@@ -179,6 +181,7 @@ fn a_skip_path_fitted_after_training_leaves_the_rest_as_trained() {
     let mut cfg = plain.config.clone();
     cfg.edn.skip = true;
     cfg.edn.skip_after = true;
+    cfg.edn.skip_gain = true;
     let mut stages = Vec::new();
     let after = train(&cfg, &d, &d, CpuBackend::Flex, &mut Quiet, &mut |l| {
         stages.push(l.stage);
@@ -197,6 +200,8 @@ fn a_skip_path_fitted_after_training_leaves_the_rest_as_trained() {
     assert!(skip.iter().all(|v| v.is_finite()) && skip.iter().any(|&v| v != 0.0));
     b.take("edn.skip.bias", &[2 * hatn_types::T_F])
         .expect("a bias");
+    let gain = b.take("edn.gain", &[2 * hatn_types::T_F]).expect("gains");
+    assert!(gain.iter().all(|v| v.is_finite()) && gain.iter().any(|&v| v != 1.0));
     // Everything else is exactly the EDN (and SGN) trained without a skip path.
     assert_eq!(a.tensors, b.tensors);
     let idx: Vec<usize> = (0..d.n.min(64)).collect();
@@ -400,6 +405,7 @@ fn the_served_forward_pass_matches_burn() {
         cfg.sgn.temporal = temporal;
         cfg.edn.intention = intention;
         cfg.edn.skip = skip;
+        cfg.edn.skip_gain = skip;
         assert_served_matches_burn(&Hatn::new(cfg, device.clone()), &d, &idx);
     }
 }

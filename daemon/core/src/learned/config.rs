@@ -93,6 +93,14 @@ pub struct EdnConfig {
     /// key means.
     #[serde(default)]
     pub skip_after: bool,
+    /// With `skip_after`: the same least-squares fit also weighs, per step and coordinate, how
+    /// much of the decoder's own change of the increment is kept (`edn.gain`: each increment is
+    /// the current one plus gain × the decoder's change plus the skip path). The decoder's
+    /// first changes are mostly noise the linear path estimates better: fitted on MA 000–011,
+    /// the gains start at 0.7 (along) and 0.27 (across) and reach 1 by about 2 s. False: the
+    /// decoder's change is kept whole, and what a config without the key means.
+    #[serde(default)]
+    pub skip_gain: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -147,6 +155,7 @@ impl Default for HatnConfig {
                 near_weight: 30.0,
                 skip: true,
                 skip_after: true,
+                skip_gain: true,
             },
             train: TrainConfig {
                 seed: 1,
@@ -203,6 +212,10 @@ impl HatnConfig {
         anyhow::ensure!(
             self.edn.near_weight.is_finite() && self.edn.near_weight >= 0.0,
             "edn.near_weight must be finite and not negative"
+        );
+        anyhow::ensure!(
+            !self.edn.skip_gain || (self.edn.skip && self.edn.skip_after),
+            "edn.skip_gain needs edn.skip and edn.skip_after (the gains are fitted with the skip path after training)"
         );
         anyhow::ensure!(self.train.batch > 0, "train.batch must be positive");
         Ok(())

@@ -53,7 +53,14 @@ impl LearnedModel {
         };
         let sgn = Sgn::load(&mut weights, sizes)?;
         let e = &config.edn;
-        let edn = Edn::load(&mut weights, e.rnn_hidden, e.dense, e.intention, e.skip)?;
+        let edn = Edn::load(
+            &mut weights,
+            e.rnn_hidden,
+            e.dense,
+            e.intention,
+            e.skip,
+            e.skip_gain,
+        )?;
         if let Some(extra) = weights
             .order
             .iter()

@@ -21,8 +21,11 @@ pub const LOG_FILE: &str = "train_log.jsonl";
 /// When the EDN's skip path is fitted, if at all.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SkipFit {
-    /// Fitted to what the EDN leaves, after it has trained without one.
+    /// Fitted after the EDN has trained without one, with gains on the EDN's changes of each
+    /// increment (`edn.skip_gain`).
     After,
+    /// Fitted to what the EDN leaves, after it has trained without one (no gains).
+    AfterWithoutGain,
     /// Fitted to the targets before the EDN trains, and held while it does.
     Before,
     /// No skip path.
@@ -72,8 +75,9 @@ pub struct TrainArgs {
     #[arg(long, value_name = "DIR")]
     pub sgn_from: Option<PathBuf>,
     /// The EDN's linear skip path from the history to the increments (`edn.skip`,
-    /// `edn.skip_after`): fitted after the EDN has trained without it (the default), before
-    /// (and held while the EDN trains), or none. See the README on position noise.
+    /// `edn.skip_after`, `edn.skip_gain`): fitted after the EDN has trained without it, with
+    /// gains on the EDN's changes (the default) or without, before (and held while the EDN
+    /// trains), or none. See the README on the skip path.
     #[arg(long, value_enum)]
     pub skip: Option<SkipFit>,
     /// CPU backend.
@@ -176,7 +180,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(fit) = args.skip {
         config.edn.skip = fit != SkipFit::None;
-        config.edn.skip_after = fit == SkipFit::After;
+        config.edn.skip_after = matches!(fit, SkipFit::After | SkipFit::AfterWithoutGain);
+        config.edn.skip_gain = fit == SkipFit::After;
     }
     if let Some(w) = args.near_weight {
         config.edn.near_weight = w;

@@ -27,6 +27,9 @@ pub struct Edn {
     /// The linear path from the flattened history `[T_H * EDN_IN]` to the increments, added
     /// to the decoder's (`EdnConfig::skip`).
     skip: Option<Linear>,
+    /// How much of the decoder's own change of each increment is kept, per step and coordinate
+    /// (`[T_F, 2]` flattened, `EdnConfig::skip_gain`); none: all of it.
+    gain: Option<Vec<f32>>,
 }
 
 /// Future increments of s and d (m), `[T_F, 2]` flattened.
@@ -64,14 +67,21 @@ impl Edn {
         dense: usize,
         intention: super::super::config::IntentionSignal,
         skip: bool,
+        gain: bool,
     ) -> anyhow::Result<Self> {
         let skip = if skip {
             Some(Linear::load(w, "edn.skip", T_H * EDN_IN, 2 * T_F)?)
         } else {
             None
         };
+        let gain = if gain {
+            Some(w.take("edn.gain", &[2 * T_F])?)
+        } else {
+            None
+        };
         Ok(Self {
             skip,
+            gain,
             hidden,
             goal_input: intention.goal(),
             time_input: intention.time(),
@@ -86,6 +96,12 @@ impl Edn {
     /// The context of a history `[T_H, EDN_IN]`, left in `s.context`.
     pub fn encode(&self, history: &[f32], s: &mut Scratch) {
         self.encode_rows(&history[..T_H * EDN_IN], 1, s);
+    }
+
+    /// The gain on the decoder's change of coordinate `c` of step `k`'s increment.
+    #[inline]
+    fn gain(&self, k: usize, c: usize) -> f32 {
+        self.gain.as_ref().map_or(1.0, |g| g[2 * k + c])
     }
 
     /// Floats of one row's context: the encoder's last state, then the skip path's
@@ -320,24 +336,37 @@ impl Edn {
             if k < tau {
                 self.differentiate_step(k, rows[0].output.filter(|_| adapted), s);
             }
-            for (q, (((prev, chain), y), inc)) in s
+            for (q, ((((prev, chain), y), inc), row)) in s
                 .prev
                 .iter_mut()
                 .zip(&mut s.chain)
                 .zip(s.decoder_out.chunks_exact(2))
                 .zip(&mut *out)
+                .zip(rows)
                 .enumerate()
             {
                 *chain = [
                     chain[0] + y[0] * RESIDUAL_SCALE,
                     chain[1] + y[1] * RESIDUAL_SCALE,
                 ];
+                // What is kept of the decoder's change since the start (the gains are fixed, so
+                // the Jacobian is the chain's scaled by them).
+                let kept = match &self.gain {
+                    Some(g) => {
+                        let start = row.prev;
+                        [
+                            start[0] + g[2 * k] * (chain[0] - start[0]),
+                            start[1] + g[2 * k + 1] * (chain[1] - start[1]),
+                        ]
+                    }
+                    None => *chain,
+                };
                 // The skip path is fixed by the history, so the Jacobian (of `chain`) holds.
                 *prev = if with_skip {
                     let skip = &s.context[q * width + hid + 2 * k..];
-                    [chain[0] + skip[0], chain[1] + skip[1]]
+                    [kept[0] + skip[0], kept[1] + skip[1]]
                 } else {
-                    *chain
+                    kept
                 };
                 inc[2 * k] = prev[0];
                 inc[2 * k + 1] = prev[1];
@@ -417,7 +446,8 @@ impl Edn {
                 let v = &j.v[c * hid..(c + 1) * hid];
                 for c2 in 0..2 {
                     let t = &j.tangents[(step * 2 + c2) * hid..(step * 2 + c2 + 1) * hid];
-                    let coef = scale * dot(v, t);
+                    // The fed-back increment is the gain times the chain's change.
+                    let coef = scale * dot(v, t) * self.gain(step, c2);
                     if coef == 0.0 {
                         continue;
                     }
@@ -428,8 +458,9 @@ impl Edn {
                 }
             }
         }
-        // Position k = position k - 1 + increment k.
+        // Position k = position k - 1 + increment k (the gain times the chain's).
         for r in 0..2 {
+            let g = self.gain(k, r);
             let dst = (2 * k + r) * n_theta;
             for i in 0..n_theta {
                 let before = if k > 0 {
@@ -437,7 +468,7 @@ impl Edn {
                 } else {
                     0.0
                 };
-                s.jacobian[dst + i] = before + now[r * n_theta + i];
+                s.jacobian[dst + i] = before + g * now[r * n_theta + i];
             }
         }
     }
@@ -489,7 +520,7 @@ pub(super) struct JacobianScratch {
     g2: Vec<f32>,
     /// `Wᵀ ∂a/∂h`, `[2, hidden]`.
     v: Vec<f32>,
-    /// `∂inc_k/∂θ` per step, `[tau, 2, n]`.
+    /// `∂chain_k/∂θ` per step, `[tau, 2, n]` (the increment's, before the gain).
     inc: Vec<f32>,
 }
 
@@ -547,6 +578,23 @@ pub(crate) fn random_edn_with(
     seed: u64,
     skip: bool,
 ) -> (Edn, Vec<f32>) {
+    random_edn_full(hidden, dense, seed, skip, false)
+}
+
+/// [`random_edn_with`] with a skip path and gains (0.3 to 1.1) on the decoder's changes.
+#[cfg(test)]
+pub(crate) fn random_edn_gained(hidden: usize, dense: usize, seed: u64) -> (Edn, Vec<f32>) {
+    random_edn_full(hidden, dense, seed, true, true)
+}
+
+#[cfg(test)]
+fn random_edn_full(
+    hidden: usize,
+    dense: usize,
+    seed: u64,
+    skip: bool,
+    gain: bool,
+) -> (Edn, Vec<f32>) {
     let mut state = seed
         .wrapping_mul(6364136223846793005)
         .wrapping_add(1442695040888963407);
@@ -586,12 +634,17 @@ pub(crate) fn random_edn_with(
         );
         add(&mut w, "edn.skip.bias".into(), vec![2 * T_F]);
     }
+    if gain {
+        let g: Vec<f32> = (0..2 * T_F).map(|_| 0.7 + next()).collect();
+        w.insert("edn.gain", vec![2 * T_F], g);
+    }
     let edn = Edn::load(
         &mut w,
         hidden,
         dense,
         super::super::config::IntentionSignal::GoalTime,
         skip,
+        gain,
     )
     .expect("a complete random EDN");
     // A vehicle at about 8 m/s: increments of 0.8 m along the path, small lateral ones.
@@ -653,12 +706,12 @@ mod tests {
     #[test]
     fn rows_decoded_together_match_rows_decoded_alone() {
         for skip in [false, true] {
-            rows_together_match_alone(skip);
+            rows_together_match_alone(random_edn_with(8, 6, 5, skip));
         }
+        rows_together_match_alone(random_edn_gained(8, 6, 5));
     }
 
-    fn rows_together_match_alone(skip: bool) {
-        let (edn, base) = random_edn_with(8, 6, 5, skip);
+    fn rows_together_match_alone((edn, base): (Edn, Vec<f32>)) {
         let rows = 7;
         let histories: Vec<Vec<f32>> = (0..rows)
             .map(|r| {
@@ -715,8 +768,9 @@ mod tests {
     #[test]
     fn the_first_steps_jacobian_matches_finite_differences() {
         for skip in [false, true] {
-            jacobian_matches_finite_differences(skip);
+            jacobian_matches_finite_differences(random_edn_with(8, 6, 3, skip));
         }
+        jacobian_matches_finite_differences(random_edn_gained(8, 6, 3));
     }
 
     /// The skip path adds to every increment what the history alone fixes.
@@ -740,8 +794,39 @@ mod tests {
         assert!(a.iter().zip(&b).any(|(x, y)| x != y));
     }
 
-    fn jacobian_matches_finite_differences(skip: bool) {
-        let (edn, history) = random_edn_with(8, 6, 3, skip);
+    /// The gains keep a share of the decoder's change of each increment: the first step (whose
+    /// input does not depend on them) is the start plus the gain times the ungained change.
+    #[test]
+    fn the_gains_scale_the_decoders_change_of_each_increment() {
+        let (plain, history) = random_edn_with(8, 6, 7, true);
+        let (gained, _) = random_edn_gained(8, 6, 7);
+        let g = gained.gain.clone().expect("gains");
+        let mut skip = [0.0f32; 2 * T_F];
+        plain
+            .skip
+            .as_ref()
+            .expect("a skip path")
+            .forward(&history, 1, &mut skip);
+        let start = DecodeRow::of(&history, 10.0, None).prev;
+        let mut s = Scratch::default();
+        let (mut a, mut b) = ([0.0; 2 * T_F], [0.0; 2 * T_F]);
+        plain.encode(&history, &mut s);
+        plain.decode(&history, 10.0, &mut s, &mut a);
+        gained.encode(&history, &mut s);
+        gained.decode(&history, 10.0, &mut s, &mut b);
+        for c in 0..2 {
+            let change = a[c] - skip[c] - start[c];
+            let want = start[c] + g[c] * change + skip[c];
+            assert!(
+                (b[c] - want).abs() < 1e-5,
+                "coordinate {c}: {} against {want}",
+                b[c]
+            );
+        }
+        assert!(a.iter().zip(&b).all(|(x, y)| x != y));
+    }
+
+    fn jacobian_matches_finite_differences((edn, history): (Edn, Vec<f32>)) {
         let mut theta = edn.output_parameters();
         // Away from the trained point, so the feedback through the decoder is exercised.
         theta
