@@ -349,8 +349,8 @@ impl Edn {
                     chain[0] + y[0] * RESIDUAL_SCALE,
                     chain[1] + y[1] * RESIDUAL_SCALE,
                 ];
-                // What is kept of the decoder's change since the start (the gains are fixed, so
-                // the Jacobian is the chain's scaled by them).
+                // What is kept of the decoder's change since the start (written out rather than
+                // through `gain()`, so that a model without gains keeps `chain` bit for bit).
                 let kept = match &self.gain {
                     Some(g) => {
                         let start = row.prev;
@@ -361,7 +361,8 @@ impl Edn {
                     }
                     None => *chain,
                 };
-                // The skip path is fixed by the history, so the Jacobian (of `chain`) holds.
+                // The skip path and the gains are fixed, so the Jacobian is the chain's scaled
+                // by the gains (`differentiate_step`).
                 *prev = if with_skip {
                     let skip = &s.context[q * width + hid + 2 * k..];
                     [kept[0] + skip[0], kept[1] + skip[1]]
