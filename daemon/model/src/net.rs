@@ -334,8 +334,8 @@ impl Edn {
             let w =
                 Tensor::<2>::from_data(TensorData::new(weight, [T_H * EDN_IN, 2 * T_F]), device);
             let b = Tensor::<1>::from_data(TensorData::new(bias, [2 * T_F]), device);
-            l.weight = burn::module::Param::from_tensor(w).set_require_grad(false);
-            l.bias = Some(burn::module::Param::from_tensor(b).set_require_grad(false));
+            l.weight = fixed(w);
+            l.bias = Some(fixed(b));
         }
     }
 
