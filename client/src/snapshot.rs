@@ -24,6 +24,9 @@ impl SnapshotLoan<'_> {
             .map_err(|e| ClientError::ipc("sending a snapshot", e))?;
         // Wake the daemon; a lost wake-up only delays the tick to its next poll.
         let _ = self.notifier.notify();
+        // A daemon expecting this snapshot polls for it, runnable, and on two cores often on
+        // this CPU: it takes the snapshot now rather than when this thread next blocks.
+        std::thread::yield_now();
         Ok(n)
     }
 }

@@ -307,6 +307,10 @@ class SnapshotLoan:
             self._notifier.notify()
         except Exception:  # noqa: BLE001
             pass
+        # A daemon expecting this snapshot polls for it, runnable, and on two cores often on
+        # this CPU: it takes the snapshot now rather than when this thread next blocks.
+        if hasattr(os, "sched_yield"):
+            os.sched_yield()
         return n
 
 

@@ -139,6 +139,9 @@ fn random_instance() -> u64 {
     h.finish() | 1
 }
 
+/// How often a service busy with back-to-back snapshots looks for a termination request.
+const SIGNAL_LOOK_EVERY: Duration = Duration::from_millis(1);
+
 /// Rate limit for warnings about bad input: the first few, then every 100th.
 fn should_warn(count: u64) -> bool {
     count <= 5 || count.is_multiple_of(100)
@@ -200,12 +203,14 @@ pub fn serve<P: Predictor>(
     };
     let mut ipc_errors = 0u64;
 
+    // Looked up once: each `process::id()` is a system call.
+    let pid = std::process::id();
     let mut send_heartbeat = |engine: &Engine<P>, last_source_seq: u64, skipped: u64| {
         hb_seq += 1;
         let s = engine.stats();
         let beat = Heartbeat {
             layout_version: LAYOUT_VERSION,
-            pid: std::process::id(),
+            pid,
             instance,
             seq: hb_seq,
             stamp_ns: clock_ns(),
@@ -229,14 +234,23 @@ pub fn serve<P: Predictor>(
     let mut last_empty = Instant::now();
     let mut pacing = pacing::Pacing::new(config.spin_for_input);
 
+    // Looking for a termination request takes iceoryx2's process-wide signal lock (about 3 µs
+    // here, on the way from one frame to the next snapshot): while snapshots keep coming it is
+    // looked at once per millisecond, else on every turn (a signal also ends the wait early).
+    let mut next_signal_look = Instant::now();
+    let mut took_snapshot = false;
     loop {
-        match node.wait(Duration::ZERO) {
-            Err(NodeWaitFailure::TerminationRequest) => {
-                tracing::info!("termination requested");
-                break;
+        let now = Instant::now();
+        if !took_snapshot || now >= next_signal_look {
+            next_signal_look = now + SIGNAL_LOOK_EVERY;
+            match node.wait(Duration::ZERO) {
+                Err(NodeWaitFailure::TerminationRequest) => {
+                    tracing::info!("termination requested");
+                    break;
+                }
+                // Another signal interrupted the (zero) sleep: nothing to stop for.
+                Err(NodeWaitFailure::Interrupt) | Ok(()) => {}
             }
-            // Another signal interrupted the (zero) sleep: nothing to stop for.
-            Err(NodeWaitFailure::Interrupt) | Ok(()) => {}
         }
         if opts
             .stop
@@ -247,18 +261,22 @@ pub fn serve<P: Predictor>(
         }
         let now = Instant::now();
         let mut wait = next_heartbeat.saturating_duration_since(now).min(poll);
+        let mut polled_in = false;
         if let Some((from, until)) = pacing.window() {
             if now < from {
                 wait = wait.min(from - now);
             } else if now < until {
-                poll_for_input(&ports, until.min(now + wait));
+                polled_in = poll_for_input(&ports, until.min(now + wait));
                 wait = Duration::ZERO;
             }
         }
+        // A snapshot found by polling is taken at once: its notification is drained by the
+        // next wait (which then returns at once, after the frame, not before it).
         // Bounded: a writer that never notifies is still served within `poll_ms`, and
         // heartbeats keep their period while no perception arrives.
         // On time (see hatn_types::wait): a wait for a snapshot due must end before it lands.
-        if let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait) {
+        if !polled_in && let Err(e) = hatn_types::wait::wait_events(&ports.perception_events, wait)
+        {
             // Interrupted by a signal, or the event side broke: the poll still serves input.
             tracing::debug!(error = ?e, "waiting for perception wake-ups failed");
             std::thread::sleep(wait.min(Duration::from_millis(1)));
@@ -284,6 +302,7 @@ pub fn serve<P: Predictor>(
                 }
             }
         }
+        took_snapshot = newest.is_some();
         let taken = Instant::now();
         let input_wait = taken - last_empty;
         last_empty = taken;
@@ -357,14 +376,18 @@ pub fn serve<P: Predictor>(
 
 /// Stays runnable until a snapshot is queued or `until`, giving the CPU to anything else
 /// runnable between looks: a snapshot that lands meanwhile is taken without a wake-up.
-fn poll_for_input(ports: &ports::Ports, until: Instant) {
+/// Whether one is queued.
+fn poll_for_input(ports: &ports::Ports, until: Instant) -> bool {
     while Instant::now() < until {
-        // An error is left to the receive that follows.
-        if ports.perception.has_samples().unwrap_or(true) {
-            return;
+        match ports.perception.has_samples() {
+            Ok(true) => return true,
+            Ok(false) => {}
+            // Left to the receive that follows.
+            Err(_) => return false,
         }
         std::thread::yield_now();
     }
+    false
 }
 
 /// Where and how the service publishes its frames.
@@ -420,12 +443,12 @@ fn tick_and_publish<P: Predictor>(
         Some(s) => s.payload_mut(),
         None => scratch,
     };
-    let soon = || {
+    // Called from the engine's second thread when it has one (see `Engine::tick_announcing`).
+    let frame_soon = &ports.frame_soon;
+    let soon = move || {
         if announce {
             // Best effort: a lost announcement only means the reader wakes on the frame.
-            let _ = ports
-                .frame_events
-                .notify_with_custom_event_id(EventId::new(frame_event::SOON));
+            let _ = frame_soon.notify_with_custom_event_id(EventId::new(frame_event::SOON));
         }
     };
     let report = match engine.tick_announcing(snapshot, out, &soon) {
@@ -462,6 +485,11 @@ fn tick_and_publish<P: Predictor>(
     let _ = ports
         .frame_events
         .notify_with_custom_event_id(EventId::new(frame_event::PUBLISHED));
+    if announce {
+        // A reader woken by the announcement is runnable, often on this CPU (it was woken
+        // from here): it sees the frame now, not after this loop's housekeeping.
+        std::thread::yield_now();
+    }
     tracing::debug!(
         seq,
         source_seq = snapshot.seq,
