@@ -256,6 +256,7 @@ impl Client {
         Ok(SnapshotLoan {
             sample,
             notifier: &perception.notifier,
+            yield_after: self.config.yield_after_publish,
         })
     }
 

@@ -23,6 +23,12 @@ pub struct ClientConfig {
     /// polling and yielding its CPU, instead of sleeping until the frame's own notification:
     /// a sleeping CPU's wake-up is then off the frame's path. Zero sleeps throughout.
     pub spin_for_frame: Duration,
+    /// After publishing a snapshot, yield the CPU (`sched_yield`): a daemon expecting the
+    /// snapshot polls for it, runnable, and on two cores often on this CPU, so it takes the
+    /// snapshot at once instead of when this thread next blocks. Off, the thread carries on;
+    /// a writer sharing its CPUs with busy processes may prefer that, since a yield can give
+    /// one of them the CPU for the rest of its time slice.
+    pub yield_after_publish: bool,
 }
 
 impl ClientConfig {
@@ -45,6 +51,7 @@ impl Default for ClientConfig {
             // A vehicle's prediction takes well under a millisecond; this bounds the CPU a
             // late frame costs to 2 % of a core at 10 Hz.
             spin_for_frame: Duration::from_millis(2),
+            yield_after_publish: true,
         }
     }
 }

@@ -13,6 +13,8 @@ use crate::{ClientError, Ipc};
 pub struct SnapshotLoan<'a> {
     pub(crate) sample: SampleMut<Ipc, PerceptionSnapshot, ()>,
     pub(crate) notifier: &'a Notifier<Ipc>,
+    /// [`crate::ClientConfig::yield_after_publish`].
+    pub(crate) yield_after: bool,
 }
 
 impl SnapshotLoan<'_> {
@@ -24,9 +26,9 @@ impl SnapshotLoan<'_> {
             .map_err(|e| ClientError::ipc("sending a snapshot", e))?;
         // Wake the daemon; a lost wake-up only delays the tick to its next poll.
         let _ = self.notifier.notify();
-        // A daemon expecting this snapshot polls for it, runnable, and on two cores often on
-        // this CPU: it takes the snapshot now rather than when this thread next blocks.
-        std::thread::yield_now();
+        if self.yield_after {
+            std::thread::yield_now();
+        }
         Ok(n)
     }
 }

@@ -39,6 +39,27 @@ fn serves_round_trips_and_stops_cleanly_on_sigterm() {
     assert_eq!(d.terminate(Duration::from_secs(10)), Some(0));
 }
 
+#[test]
+fn a_writer_that_does_not_yield_after_publishing_is_answered_the_same() {
+    let prefix = unique_prefix("no-yield");
+    let mut d = Daemon::start(&prefix);
+    quiet_iceoryx();
+    let mut c = Client::connect(&ClientConfig {
+        yield_after_publish: false,
+        ..client_config(&prefix)
+    })
+    .unwrap();
+    for seq in 1..=3 {
+        assert_eq!(
+            round_trip(&mut c, &traffic(seq, 8)),
+            Some(true),
+            "seq {seq}"
+        );
+    }
+    drop(c);
+    assert_eq!(d.terminate(Duration::from_secs(10)), Some(0));
+}
+
 /// Per round trip through a hatnd started with `extra`: how often each frame event id came.
 fn frame_events_per_round(test: &str, extra: &[&str]) -> Vec<Vec<(usize, u64)>> {
     let prefix = unique_prefix(test);

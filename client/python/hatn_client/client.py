@@ -107,6 +107,11 @@ class ClientConfig:
     #: stays runnable this long at most, polling and yielding its CPU, instead of sleeping
     #: until the frame's own notification (s); 0 sleeps throughout.
     spin_for_frame_s: float = 0.002
+    #: After :meth:`SnapshotLoan.send`, yield the CPU (``os.sched_yield``): a daemon expecting
+    #: the snapshot polls for it, runnable, and on two cores often on this CPU, so it takes
+    #: the snapshot at once instead of when this thread next blocks. ``False`` carries on (a
+    #: yield can give a busy process beside it the CPU for the rest of its time slice).
+    yield_after_send: bool = True
 
 
 class StaleReason(enum.Enum):
@@ -270,9 +275,10 @@ class SnapshotLoan:
     the memory.
     """
 
-    def __init__(self, sample, notifier):
+    def __init__(self, sample, notifier, yield_after: bool = True):
         self._sample = sample
         self._notifier = notifier
+        self._yield_after = yield_after
         self.snapshot: PerceptionSnapshot = PerceptionSnapshot.from_address(sample.payload_ptr)
 
     def push(self, agent: Optional[AgentState] = None, **fields) -> bool:
@@ -307,9 +313,8 @@ class SnapshotLoan:
             self._notifier.notify()
         except Exception:  # noqa: BLE001
             pass
-        # A daemon expecting this snapshot polls for it, runnable, and on two cores often on
-        # this CPU: it takes the snapshot now rather than when this thread next blocks.
-        if hasattr(os, "sched_yield"):
+        # See ClientConfig.yield_after_send.
+        if self._yield_after and hasattr(os, "sched_yield"):
             os.sched_yield()
         return n
 
@@ -596,7 +601,7 @@ class Client:
         snap.len = 0
         snap.seq = seq
         snap.stamp_ns = stamp_ns
-        return SnapshotLoan(sample, ports.notifier)
+        return SnapshotLoan(sample, ports.notifier, self._config.yield_after_send)
 
     def publish(self, snapshot: PerceptionSnapshot) -> int:
         """Copies ``snapshot`` into shared memory, publishes it and notifies the daemon;

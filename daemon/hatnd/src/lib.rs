@@ -376,7 +376,7 @@ pub fn serve<P: Predictor>(
 
 /// Stays runnable until a snapshot is queued or `until`, giving the CPU to anything else
 /// runnable between looks: a snapshot that lands meanwhile is taken without a wake-up.
-/// Whether one is queued.
+/// Returns whether one is queued.
 fn poll_for_input(ports: &ports::Ports, until: Instant) -> bool {
     while Instant::now() < until {
         match ports.perception.has_samples() {
@@ -443,12 +443,12 @@ fn tick_and_publish<P: Predictor>(
         Some(s) => s.payload_mut(),
         None => scratch,
     };
-    // Called from the engine's second thread when it has one (see `Engine::tick_announcing`).
-    let frame_soon = &ports.frame_soon;
-    let soon = move || {
+    let soon = || {
         if announce {
             // Best effort: a lost announcement only means the reader wakes on the frame.
-            let _ = frame_soon.notify_with_custom_event_id(EventId::new(frame_event::SOON));
+            let _ = ports
+                .frame_events
+                .notify_with_custom_event_id(EventId::new(frame_event::SOON));
         }
     };
     let report = match engine.tick_announcing(snapshot, out, &soon) {
@@ -485,11 +485,6 @@ fn tick_and_publish<P: Predictor>(
     let _ = ports
         .frame_events
         .notify_with_custom_event_id(EventId::new(frame_event::PUBLISHED));
-    if announce {
-        // A reader woken by the announcement is runnable, often on this CPU (it was woken
-        // from here): it sees the frame now, not after this loop's housekeeping.
-        std::thread::yield_now();
-    }
     tracing::debug!(
         seq,
         source_seq = snapshot.seq,

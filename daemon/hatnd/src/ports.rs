@@ -24,22 +24,12 @@ pub const MAX_PERCEPTION_WRITERS: usize = 8;
 /// semantic graph's nodes (`hatn_core::scene::MAX_NODES`).
 const MAX_IPC_NODES: usize = 4 * MAX_CLIENTS;
 
-/// The port that announces frames (`frame_event::SOON`) is called from either of the engine's
-/// threads, so it is of iceoryx2's thread-safe variant (an `ipc` port may not leave the thread
-/// that made it), on a node of its own; the same services in shared memory.
-pub type IpcThreadSafe = ipc_threadsafe::Service;
-
 pub struct Ports {
     pub perception: Subscriber<Ipc, PerceptionSnapshot, ()>,
     pub perception_events: Listener<Ipc>,
     pub predictions: Publisher<Ipc, PredictionFrame, ()>,
-    /// `frame_event::PUBLISHED`, from the service loop.
     pub frame_events: Notifier<Ipc>,
-    /// `frame_event::SOON`, from whichever engine thread reaches the tick's end first.
-    pub frame_soon: Notifier<IpcThreadSafe>,
     pub heartbeat: Publisher<Ipc, Heartbeat, ()>,
-    /// Holds `frame_soon`'s node; declared last, so dropped after its port.
-    _soon_node: Node<IpcThreadSafe>,
 }
 
 fn name(prefix: &str, leaf: &str) -> anyhow::Result<ServiceName> {
@@ -158,13 +148,13 @@ fn pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     .map_err(|e| explain(prefix, leaf, e))
 }
 
-fn event<S: iceoryx2::service::Service>(
-    node: &Node<S>,
+fn event(
+    node: &Node<Ipc>,
     prefix: &str,
     leaf: &str,
     notifiers: usize,
     listeners: usize,
-) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<S>> {
+) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
     let n = name(prefix, leaf)?;
     racing(
         || {
@@ -220,13 +210,7 @@ pub fn open(node: &Node<Ipc>, prefix: &str) -> anyhow::Result<Ports> {
         },
     )?;
     let perception_ev = event(node, prefix, service::PERCEPTION, MAX_PERCEPTION_WRITERS, 4)?;
-    // Two notifiers: the published one and the announcing one.
     let frame_ev = event(node, prefix, service::PREDICTIONS, 2, MAX_CLIENTS)?;
-    let soon_node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<IpcThreadSafe>()
-        .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node of announcements: {e:?}"))?;
-    let soon_ev = event(&soon_node, prefix, service::PREDICTIONS, 2, MAX_CLIENTS)?;
 
     let ports = Ports {
         perception: with_cleanup(node, "the perception subscriber", || {
@@ -244,11 +228,7 @@ pub fn open(node: &Node<Ipc>, prefix: &str) -> anyhow::Result<Ports> {
         frame_events: with_cleanup(node, "the frame notifier", || {
             frame_ev.notifier_builder().create()
         })?,
-        frame_soon: with_cleanup(node, "the frame announcer", || {
-            soon_ev.notifier_builder().create()
-        })?,
         heartbeat: heartbeat_publisher,
-        _soon_node: soon_node,
     };
     Ok(ports)
 }

@@ -16,8 +16,9 @@ mod tracks;
 mod validate;
 mod worker;
 
+use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
@@ -197,21 +198,15 @@ impl<P: Predictor> Engine<P> {
         self.tick_announcing(snap, out, &|| {})
     }
 
-    /// [`Engine::tick`], calling `nearly_done` once when at most one vehicle per thread is left
-    /// to predict (before the last vehicle the calling thread predicts, or when it finds none
-    /// left), so the service can tell readers that the frame is near. Not called for a
-    /// rejected snapshot.
-    ///
-    /// With two threads it is the second thread that calls it: the reader it wakes is placed
-    /// by the kernel on the waking thread's CPU, which that thread leaves soon after, while
-    /// this thread goes on to publish the frame on its own. Woken from this thread, the reader
-    /// shares its CPU with the publishing one (and with the daemon's wait for the next
-    /// snapshot) while the other CPU idles.
+    /// [`Engine::tick`], calling `nearly_done` once, on this thread, when at most one vehicle
+    /// per thread is left to predict (before the last vehicle this thread predicts, or when
+    /// it finds none left), so the service can tell readers that the frame is near. Not called
+    /// for a rejected snapshot.
     pub fn tick_announcing(
         &mut self,
         snap: &PerceptionSnapshot,
         out: &mut PredictionFrame,
-        nearly_done: &(dyn Fn() + Sync),
+        nearly_done: &dyn Fn(),
     ) -> Result<TickReport, SnapshotRejection> {
         let t0 = Instant::now();
         self.admit(snap)?;
@@ -294,13 +289,13 @@ impl<P: Predictor> Engine<P> {
                         predict_range(predictor, &view, i..i + 1, states, outs);
                     }
                 };
-                let announced = AtomicBool::new(false);
+                let announced = Cell::new(false);
                 let announce_once = || {
-                    if !announced.swap(true, Ordering::Relaxed) {
+                    if !announced.replace(true) {
                         nearly_done();
                     }
                 };
-                w.run_pair(&|| take(&|| {}), &|| take(&announce_once));
+                w.run_pair(&|| take(&announce_once), &|| take(&|| {}));
             }
             _ => {
                 predict_range(predictor, &view, 0..m.saturating_sub(1), states, outs);

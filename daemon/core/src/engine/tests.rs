@@ -384,7 +384,7 @@ impl Predictor for TallyCv {
 
 #[test]
 fn a_frame_is_announced_once_when_at_most_one_vehicle_per_thread_is_left() {
-    use std::sync::atomic::AtomicUsize;
+    use std::cell::Cell;
     use std::sync::atomic::Ordering::SeqCst;
     for threads in [1, 2] {
         let cfg = EngineConfig {
@@ -398,45 +398,37 @@ fn a_frame_is_announced_once_when_at_most_one_vehicle_per_thread_is_left() {
         for (k, n) in [0u32, 1, 2, 3, 7, 64, 5].into_iter().enumerate() {
             let k = k as u64 + 1;
             let before = predicted.load(SeqCst);
-            let calls = AtomicUsize::new(0);
-            let done_when_called = AtomicUsize::new(0);
-            let caller = std::sync::Mutex::new(None);
+            let calls = Cell::new(0);
+            let done_when_called = Cell::new(0);
             let hook = || {
-                calls.fetch_add(1, SeqCst);
-                done_when_called.store(predicted.load(SeqCst) - before, SeqCst);
-                *caller.lock().unwrap() = std::thread::current().name().map(str::to_owned);
+                calls.set(calls.get() + 1);
+                done_when_called.set(predicted.load(SeqCst) - before);
             };
             let s = snapshot(k, k * TICK_NS, &fleet(k, n));
             e.tick_announcing(&s, &mut out, &hook).unwrap();
             let n = n as usize;
-            let done = done_when_called.load(SeqCst);
-            assert_eq!(calls.load(SeqCst), 1, "{threads} threads, {n} vehicles");
+            assert_eq!(calls.get(), 1, "{threads} threads, {n} vehicles");
             assert!(
-                done + threads >= n,
-                "{threads} threads, {n} vehicles: announced with {done} done"
+                done_when_called.get() + threads >= n,
+                "{threads} threads, {n} vehicles: announced with {} done",
+                done_when_called.get()
             );
             if threads == 1 && n > 0 {
-                assert_eq!(done, n - 1, "announced before the last one");
+                assert_eq!(
+                    done_when_called.get(),
+                    n - 1,
+                    "announced before the last one"
+                );
             }
-            // Split between the threads (2 vehicles or more here), the second one announces.
-            let by = caller.lock().unwrap().clone();
-            let second = by.as_deref() == Some("hatn-engine-1");
-            assert_eq!(
-                second,
-                threads == 2 && n >= 2,
-                "{threads} threads, {n} vehicles: {by:?}"
-            );
         }
         // A rejected snapshot is not announced.
-        let calls = AtomicUsize::new(0);
+        let calls = Cell::new(0);
         let stale = snapshot(1, TICK_NS, &fleet(1, 3));
         assert!(
-            e.tick_announcing(&stale, &mut out, &|| {
-                calls.fetch_add(1, SeqCst);
-            })
-            .is_err()
+            e.tick_announcing(&stale, &mut out, &|| calls.set(calls.get() + 1))
+                .is_err()
         );
-        assert_eq!(calls.load(SeqCst), 0);
+        assert_eq!(calls.get(), 0);
     }
 }
 
