@@ -259,7 +259,6 @@ pub fn serve<P: Predictor>(
         {
             break;
         }
-        let now = Instant::now();
         let mut wait = next_heartbeat.saturating_duration_since(now).min(poll);
         let mut polled_in = false;
         if let Some((from, until)) = pacing.window() {
