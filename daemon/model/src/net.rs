@@ -30,8 +30,9 @@ use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, tanh};
 use hatn_types::{T_F, T_H};
 
+use hatn_core::learned::config::GOAL_HORIZON_S;
 use hatn_core::learned::config::{EdnConfig, SgnConfig};
-use hatn_core::learned::features::{EDN_IN, GOAL_SCALE, SGN_IN};
+use hatn_core::learned::features::{EDN_IN, GOAL_SCALE, REAR_SPEED, SGN_IN, SGN_SCALE};
 // Shared with the served forward pass, so the two cannot disagree.
 use hatn_core::learned::net::{DECODER_IN, LOG_SIGMA_MAX, LOG_SIGMA_MIN, MASKED, RESIDUAL_SCALE};
 use hatn_core::learned::weights::WeightFile;
@@ -51,6 +52,8 @@ pub struct Sgn {
     components: usize,
     /// Encode the T_H past steps (else the current one only).
     temporal: bool,
+    /// The goal means are offsets from each node's constant-speed distance.
+    goal_from_speed: bool,
 }
 
 /// What the SGN says about a batch of graphs.
@@ -103,6 +106,7 @@ impl Sgn {
             f2_out: lin(c.latent, 3 * c.gmm_components),
             components: c.gmm_components,
             temporal: c.temporal,
+            goal_from_speed: c.goal_from_speed,
         }
     }
 
@@ -140,7 +144,18 @@ impl Sgn {
         let gmm = self.f2_out.forward(z);
         let k = self.components;
         let log_pi = log_softmax(gmm.clone().slice(s![.., .., 0..k]), 2);
-        let mu = gmm.clone().slice(s![.., .., k..2 * k]);
+        let mut mu = gmm.clone().slice(s![.., .., k..2 * k]);
+        if self.goal_from_speed {
+            // The rear boundary's speed now, as the served SGN reads it
+            // (`SgnInput::rear_speed_now`), times 3 s, in units of GOAL_SCALE.
+            let speed = x
+                .abs
+                .clone()
+                .slice(s![.., .., T_H - 1..T_H, REAR_SPEED..REAR_SPEED + 1])
+                .reshape([b, n, 1]);
+            let prior = speed.mul_scalar(SGN_SCALE[REAR_SPEED] * GOAL_HORIZON_S / GOAL_SCALE);
+            mu = mu + prior.expand([b, n, k]);
+        }
         let log_sigma = gmm
             .slice(s![.., .., 2 * k..3 * k])
             .clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX);

@@ -396,13 +396,17 @@ fn the_served_forward_pass_matches_burn() {
     device.seed(5);
     assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device.clone()), &d, &idx);
     // The ablations of `hatn train` are served as trained.
-    for (temporal, intention, skip) in [
-        (false, IntentionSignal::Goal, false),
-        (true, IntentionSignal::None, false),
-        (true, IntentionSignal::GoalTime, true),
+    // (`goal_from_speed`, the default, off and on: the goal's centre is read from the input
+    // the same way on both sides.)
+    for (temporal, intention, skip, goal_from_speed) in [
+        (false, IntentionSignal::Goal, false, false),
+        (true, IntentionSignal::None, false, false),
+        (true, IntentionSignal::GoalTime, true, false),
+        (true, IntentionSignal::GoalTime, false, true),
     ] {
         let mut cfg = HatnConfig::tiny();
         cfg.sgn.temporal = temporal;
+        cfg.sgn.goal_from_speed = goal_from_speed;
         cfg.edn.intention = intention;
         cfg.edn.skip = skip;
         cfg.edn.skip_gain = skip;

@@ -29,7 +29,17 @@ pub struct SgnConfig {
     /// only the current one (its "without temporal encoding" ablation).
     #[serde(default = "yes")]
     pub temporal: bool,
+    /// Whether each node's goal mixture is centred on its rear-boundary vehicle's constant-speed
+    /// 3 s distance (the means are offsets from it) instead of on zero: the network learns how
+    /// far a vehicle departs from its speed, not the distance itself, which carries over to
+    /// scenes of other speeds (see the README). A config without the key (models trained before
+    /// it) means false.
+    #[serde(default)]
+    pub goal_from_speed: bool,
 }
+
+/// The goal's horizon (s): the 3 s travelled distance.
+pub const GOAL_HORIZON_S: f32 = hatn_types::T_F as f32 * hatn_types::DT_S;
 
 fn yes() -> bool {
     true
@@ -147,6 +157,7 @@ impl Default for HatnConfig {
                 gmm_components: 3,
                 beta: 1.0,
                 temporal: true,
+                goal_from_speed: true,
             },
             edn: EdnConfig {
                 rnn_hidden: 64,
@@ -162,7 +173,7 @@ impl Default for HatnConfig {
                 batch: 64,
                 sgn_lr: 1e-3,
                 edn_lr: 1e-3,
-                sgn_epochs: 12,
+                sgn_epochs: 20,
                 edn_epochs: 12,
                 edn_epochs_predicted_goal: 4,
                 patience: 3,
@@ -234,5 +245,23 @@ impl HatnConfig {
         c.validate()
             .with_context(|| format!("invalid config {}", path.display()))?;
         Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_from_before_the_goal_prior_loads_without_it() {
+        let mut value = serde_json::to_value(HatnConfig::default()).unwrap();
+        assert_eq!(value["sgn"]["goal_from_speed"], true);
+        value["sgn"]
+            .as_object_mut()
+            .unwrap()
+            .remove("goal_from_speed");
+        let old: HatnConfig = serde_json::from_value(value).unwrap();
+        assert!(!old.sgn.goal_from_speed);
+        old.validate().unwrap();
     }
 }

@@ -35,6 +35,9 @@ pub const SGN_IN: usize = NODE_FEATURES + 1;
 /// Divisors of the graph features: distances and length (m), speeds (m/s), headings (rad),
 /// flags.
 pub const SGN_SCALE: [f32; NODE_FEATURES] = [20.0, 20.0, 20.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0];
+/// Index of the rear boundary's speed along its path among the graph features (what a node's
+/// goal prior reads, `SgnConfig::goal_from_speed`).
+pub const REAR_SPEED: usize = 4;
 /// Scaled features are clamped to this (a static boundary 150 m away says no more than 100 m).
 pub const CLAMP: f32 = 5.0;
 /// Channels per past step seen by the EDN.
@@ -95,6 +98,15 @@ pub fn sgn_input_into(g: &SemanticGraph, out: &mut SgnInput) {
             out.abs[at + NODE_FEATURES] = 1.0;
             out.rel[at + NODE_FEATURES] = 1.0;
         }
+    }
+}
+
+impl SgnInput {
+    /// Node `n`'s rear-boundary speed along its path now (m/s), as the SGN sees it (scaled and
+    /// clamped, then scaled back); 0 where that step is unobserved or the node is padding.
+    pub fn rear_speed_now(&self, n: usize) -> f32 {
+        let at = (n * T_H + T_H - 1) * SGN_IN + REAR_SPEED;
+        self.abs.get(at).copied().unwrap_or(0.0) * SGN_SCALE[REAR_SPEED]
     }
 }
 

@@ -50,6 +50,7 @@ impl LearnedModel {
             latent: c.latent,
             components: c.gmm_components,
             temporal: c.temporal,
+            goal_from_speed: c.goal_from_speed,
         };
         let sgn = Sgn::load(&mut weights, sizes)?;
         let e = &config.edn;

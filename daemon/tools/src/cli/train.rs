@@ -67,6 +67,10 @@ pub struct TrainArgs {
     /// Ablation: the SGN encodes only the current step of each node, not the T_H past steps.
     #[arg(long)]
     pub no_temporal: bool,
+    /// Centre each node's goal mixture on its vehicle's constant-speed 3 s distance
+    /// (`sgn.goal_from_speed`; the network learns the departure from it). See the README.
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub goal_from_speed: Option<bool>,
     /// Extra loss weight of the near horizon (`edn.near_weight`: step k weighs 1 + W/k).
     #[arg(long, value_name = "W")]
     pub near_weight: Option<f64>,
@@ -177,6 +181,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     if args.no_temporal {
         config.sgn.temporal = false;
+    }
+    if let Some(on) = args.goal_from_speed {
+        config.sgn.goal_from_speed = on;
     }
     if let Some(fit) = args.skip {
         config.edn.skip = fit != SkipFit::None;

@@ -5,6 +5,7 @@
 
 use hatn_types::T_H;
 
+use super::config::GOAL_HORIZON_S;
 use super::features::{GOAL_SCALE, SGN_IN, SgnInput};
 use super::weights::WeightFile;
 use crate::scene::MAX_NODES;
@@ -249,6 +250,9 @@ pub struct SgnSizes {
     pub components: usize,
     /// Encode the T_H past steps (else the current one only).
     pub temporal: bool,
+    /// The goal means are offsets from the ego's constant-speed distance
+    /// (`SgnConfig::goal_from_speed`).
+    pub goal_from_speed: bool,
 }
 
 /// The Semantic Graph Network (see `hatn-model`'s `net` module for the architecture).
@@ -431,9 +435,14 @@ impl Sgn {
         let max = s.gmm[..k].iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let total: f32 = s.gmm[..k].iter().map(|v| (v - max).exp()).sum();
         out.components = k;
+        let prior_m = if z.goal_from_speed {
+            x.rear_speed_now(0) * GOAL_HORIZON_S
+        } else {
+            0.0
+        };
         for c in 0..k {
             out.pi[c] = (s.gmm[c] - max).exp() / total;
-            out.mu_m[c] = s.gmm[k + c] * GOAL_SCALE;
+            out.mu_m[c] = s.gmm[k + c] * GOAL_SCALE + prior_m;
             out.sigma_m[c] =
                 s.gmm[2 * k + c].clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX).exp() * GOAL_SCALE;
         }
