@@ -396,8 +396,8 @@ fn the_served_forward_pass_matches_burn() {
     device.seed(5);
     assert_served_matches_burn(&Hatn::new(HatnConfig::default(), device.clone()), &d, &idx);
     // The ablations of `hatn train` are served as trained.
-    // (`goal_from_speed`, the default, off and on: the goal's centre is read from the input
-    // the same way on both sides.)
+    // (`goal_from_speed` on: the goal's centre is read from the input the same way on both
+    // sides.)
     for (temporal, intention, skip, goal_from_speed) in [
         (false, IntentionSignal::Goal, false, false),
         (true, IntentionSignal::None, false, false),

@@ -31,9 +31,9 @@ pub struct SgnConfig {
     pub temporal: bool,
     /// Whether each node's goal mixture is centred on its rear-boundary vehicle's constant-speed
     /// 3 s distance (the means are offsets from it) instead of on zero: the network learns how
-    /// far a vehicle departs from its speed, not the distance itself, which carries over to
-    /// scenes of other speeds (see the README). A config without the key (models trained before
-    /// it) means false.
+    /// far a vehicle departs from its speed, not the distance itself. Off by default: over three
+    /// seeds it did no better zero-shot and worse on validation (see the README). A config
+    /// without the key (models trained before it) means false.
     #[serde(default)]
     pub goal_from_speed: bool,
 }
@@ -157,7 +157,7 @@ impl Default for HatnConfig {
                 gmm_components: 3,
                 beta: 1.0,
                 temporal: true,
-                goal_from_speed: true,
+                goal_from_speed: false,
             },
             edn: EdnConfig {
                 rnn_hidden: 64,
@@ -254,7 +254,9 @@ mod tests {
 
     #[test]
     fn a_config_from_before_the_goal_prior_loads_without_it() {
-        let mut value = serde_json::to_value(HatnConfig::default()).unwrap();
+        let mut with_prior = HatnConfig::default();
+        with_prior.sgn.goal_from_speed = true;
+        let mut value = serde_json::to_value(with_prior).unwrap();
         assert_eq!(value["sgn"]["goal_from_speed"], true);
         value["sgn"]
             .as_object_mut()

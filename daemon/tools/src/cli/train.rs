@@ -68,7 +68,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_temporal: bool,
     /// Centre each node's goal mixture on its vehicle's constant-speed 3 s distance
-    /// (`sgn.goal_from_speed`; the network learns the departure from it). See the README.
+    /// (`sgn.goal_from_speed`, off by default; the network learns the departure from it). See
+    /// the README.
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
     pub goal_from_speed: Option<bool>,
     /// Extra loss weight of the near horizon (`edn.near_weight`: step k weighs 1 + W/k).
