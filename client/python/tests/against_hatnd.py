@@ -148,6 +148,9 @@ def main(prefix: str) -> None:
         assert seen == [signal.SIGUSR1], seen
     finally:
         signal.signal(signal.SIGUSR1, old_usr1)
+    # Python's own Ctrl-C handler, also where this process was started with SIGINT ignored (a
+    # background job of a non-interactive shell), in which case Python leaves it ignored.
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=signal_later, args=(signal.SIGINT,)).start()
     t0 = time.monotonic()
     try:
@@ -155,6 +158,8 @@ def main(prefix: str) -> None:
         raise AssertionError("wait_next ran through a SIGINT")
     except KeyboardInterrupt:
         pass
+    finally:
+        signal.signal(signal.SIGINT, old_int)
     took = time.monotonic() - t0
     assert took < 10.0, f"a SIGINT ended wait_next(30) after {took:.3f} s"
     assert client.stats.reconnects == reconnects, client.stats
