@@ -30,9 +30,9 @@ use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, tanh};
 use hatn_types::{T_F, T_H};
 
-use hatn_core::learned::config::GOAL_HORIZON_S;
 use hatn_core::learned::config::{EdnConfig, SgnConfig};
-use hatn_core::learned::features::{EDN_IN, GOAL_SCALE, REAR_SPEED, SGN_IN, SGN_SCALE};
+use hatn_core::learned::features::{EDN_IN, GOAL_SCALE, SGN_IN, SGN_SCALE};
+use hatn_core::scene::{GOAL_HORIZON_S, REAR_SPEED};
 // Shared with the served forward pass, so the two cannot disagree.
 use hatn_core::learned::net::{DECODER_IN, LOG_SIGMA_MAX, LOG_SIGMA_MIN, MASKED, RESIDUAL_SCALE};
 use hatn_core::learned::weights::WeightFile;

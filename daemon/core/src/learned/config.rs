@@ -38,9 +38,6 @@ pub struct SgnConfig {
     pub goal_from_speed: bool,
 }
 
-/// The goal's horizon (s): the 3 s travelled distance.
-pub const GOAL_HORIZON_S: f32 = hatn_types::T_F as f32 * hatn_types::DT_S;
-
 fn yes() -> bool {
     true
 }

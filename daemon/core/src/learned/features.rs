@@ -28,16 +28,15 @@ use hatn_types::{T_F, T_H};
 use crate::data::TrackPoint;
 use crate::frenet::{Frenet, Polyline, wrap_angle};
 use crate::scene::motion::velocity_in;
-use crate::scene::{Boundary, EgoScene, MAX_NODES, NODE_FEATURES, Routing, SemanticGraph};
+use crate::scene::{
+    Boundary, EgoScene, MAX_NODES, NODE_FEATURES, REAR_SPEED, Routing, SemanticGraph,
+};
 
 /// Channels per node and step seen by the SGN.
 pub const SGN_IN: usize = NODE_FEATURES + 1;
 /// Divisors of the graph features: distances and length (m), speeds (m/s), headings (rad),
 /// flags.
 pub const SGN_SCALE: [f32; NODE_FEATURES] = [20.0, 20.0, 20.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0];
-/// Index of the rear boundary's speed along its path among the graph features (what a node's
-/// goal prior reads, `SgnConfig::goal_from_speed`).
-pub const REAR_SPEED: usize = 4;
 /// Scaled features are clamped to this (a static boundary 150 m away says no more than 100 m).
 pub const CLAMP: f32 = 5.0;
 /// Channels per past step seen by the EDN.

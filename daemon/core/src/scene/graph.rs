@@ -434,3 +434,20 @@ pub fn arrival(track: &Track, frenet: &[Frenet], target: f64) -> (f64, bool) {
     let frames = (target - frenet[last].s) / rate / hatn_types::DT_S_F64;
     (first + last as f64 + frames, true)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::REAR_SPEED;
+
+    #[test]
+    fn the_rear_speed_index_points_at_the_rear_boundarys_speed() {
+        let state = |speed| BoundaryState {
+            dist: 10.0,
+            speed,
+            heading: 0.0,
+            is_static: false,
+        };
+        assert_eq!(pack(state(3.0), state(7.0))[REAR_SPEED], 7.0);
+    }
+}

@@ -42,11 +42,16 @@ pub const MAX_NODES: usize = 16;
 /// Features per node per step: `d_f, d_r, l, v_f, v_r, heading_f, heading_r, static_f,
 /// static_r` (see [`graph`]).
 pub const NODE_FEATURES: usize = 9;
+/// Index of `v_r`, the rear boundary's speed along its path, among the node features (what the
+/// SGN's goal prior reads, `SgnConfig::goal_from_speed`).
+pub const REAR_SPEED: usize = 4;
 /// The continuous features (the first ones); the relative features subtract the reference
 /// DIA's from these and copy the two static flags.
 pub const CONTINUOUS_FEATURES: usize = 7;
 /// Goal horizon: travelled distance over the next 3 s (30 steps).
 pub const GOAL_STEPS: usize = 30;
+/// The goal horizon in seconds.
+pub const GOAL_HORIZON_S: f32 = GOAL_STEPS as f32 * hatn_types::DT_S;
 
 /// Tunables of interaction and graph extraction.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,10 +5,9 @@
 
 use hatn_types::T_H;
 
-use super::config::GOAL_HORIZON_S;
 use super::features::{GOAL_SCALE, SGN_IN, SgnInput};
 use super::weights::WeightFile;
-use crate::scene::MAX_NODES;
+use crate::scene::{GOAL_HORIZON_S, MAX_NODES};
 
 /// Score of a masked attention key or insertion logit (burn's `min_float` default; finite, so
 /// a softmax over it is exactly zero there and never NaN).
