@@ -227,6 +227,12 @@ impl Polyline {
         self.headings[self.segment_at(s)]
     }
 
+    /// [`Polyline::tangent_at`] and [`Polyline::heading_at`] from one search for the segment.
+    pub fn tangent_and_heading_at(&self, s: f64) -> (DVec2, f64) {
+        let i = self.segment_at(s);
+        (self.tangents[i], self.headings[i])
+    }
+
     /// Frenet -> Cartesian.
     pub fn to_cartesian(&self, f: Frenet) -> DVec2 {
         let last = self.points.len() - 1;
@@ -471,7 +477,12 @@ impl Polyline {
 
 /// Wraps an angle to (-pi, pi].
 pub fn wrap_angle(a: f64) -> f64 {
-    let mut x = a % std::f64::consts::TAU;
+    // Within one turn the remainder is `a` itself: skip the (library-call) remainder then.
+    let mut x = if a.abs() < std::f64::consts::TAU {
+        a
+    } else {
+        a % std::f64::consts::TAU
+    };
     if x > std::f64::consts::PI {
         x -= std::f64::consts::TAU;
     } else if x <= -std::f64::consts::PI {

@@ -9,25 +9,31 @@
 /// subnormal.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
+    exp_with::<Separate>(x)
+}
+
+/// [`exp`] with its polynomial's multiply-adds as `M` does them (fused in the AVX2 builds).
+#[inline(always)]
+fn exp_with<M: MulAdd>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer without a branch.
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let shifted = x * LOG2E + ROUND;
+    let shifted = M::mul_add(x, LOG2E, ROUND);
     let n = shifted - ROUND;
     // n as an integer, read from the low mantissa bits of `shifted` (an `as i32` cast
     // saturates and checks for NaN lane by lane, which stops the loops from vectorising).
     let n_int = shifted.to_bits() as i32 - ROUND.to_bits() as i32;
-    let r = x - n * LN2_HI - n * LN2_LO;
+    let r = M::mul_add(-n, LN2_LO, M::mul_add(-n, LN2_HI, x));
     let mut p = 1.987_569_1e-4_f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5;
-    let e = p * r * r + r + 1.0;
+    p = M::mul_add(p, r, 1.398_199_9e-3);
+    p = M::mul_add(p, r, 8.333_452e-3);
+    p = M::mul_add(p, r, 4.166_579_6e-2);
+    p = M::mul_add(p, r, 1.666_666_5e-1);
+    p = M::mul_add(p, r, 0.5);
+    let e = M::mul_add(p * r, r, r) + 1.0;
     e * f32::from_bits(((n_int + 127) << 23) as u32)
 }
 
@@ -39,9 +45,18 @@ pub fn sigmoid(x: f32) -> f32 {
 /// `tanh x = 1 - 2 / (e^{2x} + 1)`: absolute error about 1e-7 (what the networks need).
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
-    let x = x.clamp(-9.0, 9.0);
-    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+    tanh_with::<Separate>(x)
 }
+
+#[inline(always)]
+fn tanh_with<M: MulAdd>(x: f32) -> f32 {
+    let x = x.clamp(-9.0, 9.0);
+    1.0 - 2.0 / (exp_with::<M>(2.0 * x) + 1.0)
+}
+
+/// Gate inputs are clamped to this before their sigmoid, so that the product of two of its
+/// denominators stays finite (one division serves both gates); σ(−20) is 2e-9.
+const GATE_CLAMP: f32 = 20.0;
 
 /// Whether this CPU runs the AVX2 builds (std caches the detection).
 #[cfg(target_arch = "x86_64")]
@@ -49,36 +64,26 @@ pub(crate) fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// Defines `$name` calling `$body`, compiled for AVX2 + FMA where the CPU has them.
-macro_rules! multiversion {
-    ($(#[$doc:meta])* $name:ident, $wide:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
-        $(#[$doc])*
-        pub fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            if wide() {
-                // SAFETY: the CPU has AVX2 and FMA, checked just above.
-                unsafe { $wide($($arg),*) };
-                return;
-            }
-            $body($($arg),*)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        fn $wide($($arg: $ty),*) {
-            $body($($arg),*)
-        }
-    };
+/// `tanh` of every element.
+pub fn tanh_in_place(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        unsafe { tanh_wide(v) };
+        return;
+    }
+    tanh_body::<Separate>(v)
 }
 
-multiversion!(
-    /// `tanh` of every element.
-    tanh_in_place, tanh_wide, tanh_body, (v: &mut [f32])
-);
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn tanh_wide(v: &mut [f32]) {
+    tanh_body::<Fused>(v)
+}
 
 #[inline(always)]
-fn tanh_body(v: &mut [f32]) {
-    v.iter_mut().for_each(|x| *x = tanh(*x));
+fn tanh_body<M: MulAdd>(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = tanh_with::<M>(*x));
 }
 
 /// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
@@ -314,24 +319,95 @@ fn block<M: MulAdd, const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usiz
     yr[o..o + B].copy_from_slice(&acc);
 }
 
-multiversion!(
-    /// One GRU step from the gate pre-activations `gx`, `gh` (`[3h]` each, `z | r | n`):
-    /// `h = (1 - z) n + z h` with `n = tanh(gx_n + r gh_n)` (burn's `reset_after`).
-    gru_update, gru_wide, gru_body, (gx: &[f32], gh: &[f32], h: &mut [f32])
-);
+/// One GRU step from the gate pre-activations `gx`, `gh` (`[3h]` each, `z | r | n`):
+/// `h = (1 - z) n + z h` with `n = tanh(gx_n + r gh_n)` (burn's `reset_after`).
+pub fn gru_update(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        unsafe { gru_wide(gx, gh, h) };
+        return;
+    }
+    gru_body::<Separate>(gx, gh, h)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gru_wide(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+    gru_body::<Fused>(gx, gh, h)
+}
 
 #[inline(always)]
-fn gru_body(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+fn gru_body<M: MulAdd>(gx: &[f32], gh: &[f32], h: &mut [f32]) {
     let n = h.len();
     let (gxz, rest) = gx[..3 * n].split_at(n);
     let (gxr, gxn) = rest.split_at(n);
     let (ghz, rest) = gh[..3 * n].split_at(n);
     let (ghr, ghn) = rest.split_at(n);
-    for j in 0..n {
-        let z = sigmoid(gxz[j] + ghz[j]);
-        let r = sigmoid(gxr[j] + ghr[j]);
-        let c = tanh(gxn[j] + r * ghn[j]);
-        h[j] = (1.0 - z) * c + z * h[j];
+    // Blocks of LANES units, each step over the whole block: the chains of several vectors
+    // interleave, where one unit at a time waits on its own chain's latency.
+    let mut j = 0;
+    while j + LANES <= n {
+        let at = j..j + LANES;
+        gru_block::<M, LANES>(
+            &gxz[at.clone()],
+            &gxr[at.clone()],
+            &gxn[at.clone()],
+            &ghz[at.clone()],
+            &ghr[at.clone()],
+            &ghn[at.clone()],
+            &mut h[at],
+        );
+        j += LANES;
+    }
+    for j in j..n {
+        gru_block::<M, 1>(
+            &gxz[j..=j],
+            &gxr[j..=j],
+            &gxn[j..=j],
+            &ghz[j..=j],
+            &ghr[j..=j],
+            &ghn[j..=j],
+            &mut h[j..=j],
+        );
+    }
+}
+
+/// Units per block of [`gru_body`]: four AVX vectors.
+const LANES: usize = 32;
+
+#[inline(always)]
+fn gru_block<M: MulAdd, const B: usize>(
+    gxz: &[f32],
+    gxr: &[f32],
+    gxn: &[f32],
+    ghz: &[f32],
+    ghr: &[f32],
+    ghn: &[f32],
+    h: &mut [f32],
+) {
+    let (mut dz, mut dr, mut c) = ([0.0f32; B], [0.0f32; B], [0.0f32; B]);
+    // σ(a) = 1 / (1 + e^-a): both gates from one division (divisions were most of this
+    // loop's time), 1 / (d_z d_r) times the other's denominator.
+    for k in 0..B {
+        dz[k] = 1.0 + exp_with::<M>(-(gxz[k] + ghz[k]).clamp(-GATE_CLAMP, GATE_CLAMP));
+    }
+    for k in 0..B {
+        dr[k] = 1.0 + exp_with::<M>(-(gxr[k] + ghr[k]).clamp(-GATE_CLAMP, GATE_CLAMP));
+    }
+    for k in 0..B {
+        let both = 1.0 / (dz[k] * dr[k]);
+        // dz becomes z, dr the reset gate's n input.
+        let r = dz[k] * both;
+        dz[k] = dr[k] * both;
+        c[k] = M::mul_add(r, ghn[k], gxn[k]);
+    }
+    for v in c.iter_mut() {
+        *v = tanh_with::<M>(*v);
+    }
+    for k in 0..B {
+        // (1 - z) c + z h
+        h[k] = M::mul_add(dz[k], h[k] - c[k], c[k]);
     }
 }
 
@@ -405,7 +481,9 @@ mod tests {
         }
         let (mut h1, mut h2) = (vec![0.1f32; 7], vec![0.1f32; 7]);
         gru_update(&x, &x[..21], &mut h1);
-        gru_body(&x, &x[..21], &mut h2);
-        assert_eq!(h1, h2);
+        gru_body::<Separate>(&x, &x[..21], &mut h2);
+        for (a, b) in h1.iter().zip(&h2) {
+            assert!((a - b).abs() < 1e-6, "{a} {b}");
+        }
     }
 }

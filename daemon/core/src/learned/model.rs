@@ -80,23 +80,29 @@ impl LearnedModel {
     /// Floating-point operations of `work` (a multiply-add counts two; activations and the
     /// geometry around the networks are not counted): `hatn bench`'s FLOP figure.
     pub fn flops(&self, work: &Work) -> u64 {
+        self.flops_by_stage(work).total()
+    }
+
+    /// [`LearnedModel::flops`] split by stage: SGN, EDN (encoding and decoding), online
+    /// adaptation (the Jacobian's tangents and rows, and the filter update).
+    pub fn flops_by_stage(&self, work: &Work) -> StageFlops {
         let (node, pair) = self.sgn.flops_per_node_and_pair();
         let (tangent, jacobian_step) = self.edn.jacobian_flops();
         let n_theta = self.edn.output_parameters_len();
-        let mekf = work
+        let filter = work
             .mekf_outputs
             .checked_div(work.mekf_updates)
             .map_or(0, |m| {
                 work.mekf_updates * Mekf::update_flops(n_theta, m as usize)
             });
-        work.sgn_nodes * node
-            + work.sgn_pairs * pair
-            + work.sgn_graphs * self.sgn.flops_per_graph()
-            + work.edn_encodes * self.edn.encode_flops()
-            + work.edn_decode_steps * self.edn.decode_step_flops()
-            + work.tangent_steps * tangent
-            + work.jacobian_steps * jacobian_step
-            + mekf
+        StageFlops {
+            sgn: work.sgn_nodes * node
+                + work.sgn_pairs * pair
+                + work.sgn_graphs * self.sgn.flops_per_graph(),
+            edn: work.edn_encodes * self.edn.encode_flops()
+                + work.edn_decode_steps * self.edn.decode_step_flops(),
+            mekf: work.tangent_steps * tangent + work.jacobian_steps * jacobian_step + filter,
+        }
     }
 
     /// SGN, then EDN toward node 0's expected goal: what `hatn eval --model` scores.
@@ -113,5 +119,19 @@ impl LearnedModel {
         self.edn
             .decode(edn_in, intention.goal_mean_m(), s, &mut inc);
         (intention, inc)
+    }
+}
+
+/// Floating-point operations by stage (see [`LearnedModel::flops_by_stage`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StageFlops {
+    pub sgn: u64,
+    pub edn: u64,
+    pub mekf: u64,
+}
+
+impl StageFlops {
+    pub fn total(&self) -> u64 {
+        self.sgn + self.edn + self.mekf
     }
 }

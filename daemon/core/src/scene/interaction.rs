@@ -105,9 +105,8 @@ impl EgoScene {
 /// some INTERACTION tracks carry `psi_rad` flipped by pi throughout (MA 012 track 86 drives
 /// south with psi 1.5), which would otherwise read as a car turned round on its path.
 pub fn along_path(map: &Map, path: PathId, f: Frenet, vel: DVec2, yaw: f64) -> (f64, f64) {
-    let line = &map.path(path).line;
-    let t = line.tangent_at(f.s);
-    (vel.dot(t), heading_on_path(yaw - line.heading_at(f.s)))
+    let (t, heading) = map.path(path).line.tangent_and_heading_at(f.s);
+    (vel.dot(t), heading_on_path(yaw - heading))
 }
 
 /// An angle relative to the path, folded into (-pi/2, pi/2] (see [`along_path`]).

@@ -9,9 +9,12 @@ pub struct Mekf {
     cfg: MekfConfig,
     base: Vec<f32>,
     pub theta: Vec<f32>,
-    /// n × n, row-major. The filter's own arithmetic is in f64: with τ > 2 the rows of H are
-    /// nearly parallel (successive positions), H P Hᵀ spans four or five decades above R, and
-    /// f32 loses P's positive definiteness within a few hundred corrections.
+    /// P's upper triangle, packed by rows (row r holds columns r..n, from [`row_start`]): P is
+    /// symmetric, and this halves what each update reads and writes (the whole P was 135 KB
+    /// a vehicle, read from beyond L2 at every update). The filter's own arithmetic is in f64:
+    /// with τ > 2 the rows of H are nearly parallel (successive positions), H P Hᵀ spans four
+    /// or five decades above R, and f32 loses P's positive definiteness within a few hundred
+    /// corrections.
     p: Vec<f64>,
     /// H in f64, m × n.
     h: Vec<f64>,
@@ -48,7 +51,7 @@ impl Mekf {
             cfg,
             base: base.to_vec(),
             theta: base.to_vec(),
-            p: vec![0.0; n * n],
+            p: vec![0.0; row_start(n, n)],
             h: vec![0.0; m * n],
             hp: vec![0.0; m * n],
             s: vec![0.0; m * m],
@@ -73,16 +76,17 @@ impl Mekf {
         self.theta.copy_from_slice(&self.base);
         self.p.fill(0.0);
         for i in 0..n {
-            self.p[i * n + i] = f64::from(self.cfg.p0);
+            self.p[row_start(n, i)] = f64::from(self.cfg.p0);
         }
         self.innovation_variance = 0.0;
         self.updates = 0;
         self.resets += 1;
     }
 
-    /// Floating-point operations of one update with `m` outputs over `n` parameters: H P,
-    /// H P Hᵀ (its lower half), the gain's solve, θ, and P's upper triangle (the Cholesky
-    /// factor of the m × m matrix is negligible).
+    /// Floating-point operations of one update with `m` outputs over `n` parameters: H P
+    /// (from P's upper triangle, each of its off-diagonal entries used twice), H P Hᵀ (its
+    /// lower half), the gain's solve, θ, and P's upper triangle (the Cholesky factor of the
+    /// m × m matrix is negligible).
     pub fn update_flops(n: usize, m: usize) -> u64 {
         (2 * n * n * m + m * (m + 1) * n + 2 * n * m * m + 2 * n * m + n * (n + 1) * m) as u64
     }
@@ -95,7 +99,7 @@ impl Mekf {
             // SAFETY: the CPU has AVX2 and FMA, checked just above.
             return unsafe { self.update_wide(h, e) };
         }
-        self.update_body(h, e)
+        self.update_body::<false>(h, e)
     }
 
     /// [`Mekf::update`] compiled for AVX2 and FMA (four f64 lanes; the same arithmetic, in
@@ -103,11 +107,11 @@ impl Mekf {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn update_wide(&mut self, h: &[f32], e: &[f32]) -> Update {
-        self.update_body(h, e)
+        self.update_body::<true>(h, e)
     }
 
     #[inline(always)]
-    fn update_body(&mut self, h: &[f32], e: &[f32]) -> Update {
+    fn update_body<const WIDE: bool>(&mut self, h: &[f32], e: &[f32]) -> Update {
         let n = self.theta.len();
         let m = e.len();
         if m == 0
@@ -123,12 +127,24 @@ impl Mekf {
             *to = f64::from(*from);
         }
         let h = &self.h[..m * n];
-        // H P (m × n): P is symmetric, so row c is P h_c. Row by row of P, so each is read
-        // from memory once for all m products (P is 130 × 130 f64, 135 KB a vehicle).
+        // H P (m × n): P is symmetric, so row c is P h_c, formed from P's upper triangle row
+        // by row: row j gives (P h_c)_j its part from columns j.. and adds h_c[j] P[j, i] to
+        // (P h_c)_i for i > j (the lower half's P[i, j]).
+        let hp = &mut self.hp[..m * n];
+        hp.fill(0.0);
         for j in 0..n {
-            let pj = &self.p[j * n..(j + 1) * n];
-            for c in 0..m {
-                self.hp[c * n + j] = dot(pj, &h[c * n..(c + 1) * n]);
+            let row = &self.p[row_start(n, j)..row_start(n, j + 1)];
+            let mut c = 0;
+            #[cfg(target_arch = "x86_64")]
+            if WIDE {
+                while c + 4 <= m {
+                    // SAFETY: WIDE is only set where the CPU has AVX2 (`Mekf::update_wide`).
+                    unsafe { symmetric_rows_avx::<4>(row, j, n, h, c, hp) };
+                    c += 4;
+                }
+            }
+            for c in c..m {
+                symmetric_row::<WIDE>(row, j, n, h, c, hp);
             }
         }
         // S = H P Hᵀ + R (m × m), then its Cholesky factor L (lower, in place).
@@ -154,8 +170,8 @@ impl Mekf {
         let kt = &mut self.kt[..m * n];
         kt.copy_from_slice(&self.hp[..m * n]);
         cholesky_solve(s, m, kt, n);
-        // θ += K e; P = λ⁻¹ (P − K H P + Q), which is symmetric: its upper triangle is
-        // computed (row by row, along rows) and mirrored, so rounding never breaks symmetry.
+        // θ += K e; P = λ⁻¹ (P − K H P + Q), which is symmetric: its upper triangle is all that
+        // is kept, computed row by row along rows.
         let inv_lambda = 1.0 / f64::from(self.cfg.lambda);
         let sigma_q = f64::from(self.cfg.sigma_q);
         let mut diverged = false;
@@ -164,29 +180,23 @@ impl Mekf {
             self.theta[r] += step as f32;
             diverged |=
                 !self.theta[r].is_finite() || (self.theta[r] - self.base[r]).abs() > MAX_DRIFT;
-            let row = &mut self.p[r * n + r..(r + 1) * n];
-            for c in 0..m {
-                let k = kt[c * n + r];
-                for (v, hp) in row.iter_mut().zip(&self.hp[c * n + r..(c + 1) * n]) {
-                    *v -= k * hp;
-                }
+            let row = &mut self.p[row_start(n, r)..row_start(n, r + 1)];
+            let hp_row = |c: usize| &self.hp[c * n + r..(c + 1) * n];
+            let mut c = 0;
+            while c + 4 <= m {
+                let k = [0, 1, 2, 3].map(|g| kt[(c + g) * n + r]);
+                downdate::<WIDE, 4>(row, k, [0, 1, 2, 3].map(|g| hp_row(c + g)));
+                c += 4;
+            }
+            while c < m {
+                downdate::<WIDE, 1>(row, [kt[c * n + r]], [hp_row(c)]);
+                c += 1;
             }
             row[0] += sigma_q;
             for v in row.iter_mut() {
                 *v *= inv_lambda;
             }
             diverged |= !(row[0].is_finite() && row[0] > 0.0);
-        }
-        // The mirror in tiles, so the column-wise writes stay within a few cache lines.
-        const TILE: usize = 16;
-        for r0 in (0..n).step_by(TILE) {
-            for j0 in (r0..n).step_by(TILE) {
-                for r in r0..(r0 + TILE).min(n) {
-                    for j in j0.max(r + 1)..(j0 + TILE).min(n) {
-                        self.p[j * n + r] = self.p[r * n + j];
-                    }
-                }
-            }
         }
         if diverged {
             self.reset();
@@ -195,6 +205,207 @@ impl Mekf {
         self.updates += 1;
         self.corrections += 1;
         Update::Adapted
+    }
+}
+
+/// Where row `r` of an `n × n` upper triangle packed by rows starts (`row_start(n, n)`: its
+/// length).
+#[inline(always)]
+fn row_start(n: usize, r: usize) -> usize {
+    r * (2 * n - r + 1) / 2
+}
+
+/// Row `j` of P's upper triangle (`row`, columns `j..n`) into row `c` of H P (`hp`, `m × n`,
+/// from H `h`): `hp_c[j] += row · h_c[j..]`, and `hp_c[i] += h_c[j] row[i - j]` for `i > j`.
+/// `WIDE`: in AVX2 (the caller runs with it), the same arithmetic in the same order.
+#[inline(always)]
+fn symmetric_row<const WIDE: bool>(
+    row: &[f64],
+    j: usize,
+    n: usize,
+    h: &[f64],
+    c: usize,
+    hp: &mut [f64],
+) {
+    let hc = &h[c * n + j..(c + 1) * n];
+    let out = &mut hp[c * n + j..(c + 1) * n];
+    let len = row.len().min(hc.len()).min(out.len());
+    let (row, hc, out) = (&row[..len], &hc[..len], &mut out[..len]);
+    let hj = hc[0];
+    // What rows before j gave hp_c[j]; the scaled add below also adds P[j, j] h_c[j] to it,
+    // which the dot product already has.
+    let before = out[0];
+    let whole = len / 8 * 8;
+    // Eight partial sums, four lanes by two: two vectors, so the adds do not wait on each
+    // other (the compiler's own vectorisation of this loop was scalar code).
+    let mut sum = [0.0f64; 4];
+    #[cfg(target_arch = "x86_64")]
+    if WIDE {
+        // SAFETY: WIDE is only set where the CPU has AVX2 (`Mekf::update_wide`), and every
+        // access is within the first `whole <= len` values of slices `len` long.
+        unsafe { sum = symmetric_row_avx(row, hc, out, hj, whole) };
+    }
+    if !WIDE || cfg!(not(target_arch = "x86_64")) {
+        let (mut lo, mut hi) = ([0.0f64; 4], [0.0f64; 4]);
+        for i in (0..whole).step_by(8) {
+            for l in 0..4 {
+                lo[l] += row[i + l] * hc[i + l];
+                hi[l] += row[i + 4 + l] * hc[i + 4 + l];
+                out[i + l] += row[i + l] * hj;
+                out[i + 4 + l] += row[i + 4 + l] * hj;
+            }
+        }
+        for l in 0..4 {
+            sum[l] = lo[l] + hi[l];
+        }
+    }
+    let mut tail = 0.0;
+    for i in whole..len {
+        tail += row[i] * hc[i];
+        out[i] += row[i] * hj;
+    }
+    out[0] = before + ((sum[0] + sum[2]) + (sum[1] + sum[3]) + tail);
+}
+
+/// [`symmetric_row`]'s vector part in AVX2: the lane sums `lo + hi`.
+///
+/// # Safety
+/// The CPU has AVX2, and `row`, `hc` and `out` are at least `whole` long, a multiple of 8.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn symmetric_row_avx(
+    row: &[f64],
+    hc: &[f64],
+    out: &mut [f64],
+    hj: f64,
+    whole: usize,
+) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    let scale = _mm256_set1_pd(hj);
+    let (p, x, y) = (row.as_ptr(), hc.as_ptr(), out.as_mut_ptr());
+    for i in (0..whole).step_by(8) {
+        // SAFETY: i + 8 <= whole, within all three slices (the caller's contract).
+        unsafe {
+            let (p0, p1) = (_mm256_loadu_pd(p.add(i)), _mm256_loadu_pd(p.add(i + 4)));
+            let (x0, x1) = (_mm256_loadu_pd(x.add(i)), _mm256_loadu_pd(x.add(i + 4)));
+            lo = _mm256_add_pd(lo, _mm256_mul_pd(p0, x0));
+            hi = _mm256_add_pd(hi, _mm256_mul_pd(p1, x1));
+            let (y0, y1) = (_mm256_loadu_pd(y.add(i)), _mm256_loadu_pd(y.add(i + 4)));
+            _mm256_storeu_pd(y.add(i), _mm256_add_pd(y0, _mm256_mul_pd(p0, scale)));
+            _mm256_storeu_pd(y.add(i + 4), _mm256_add_pd(y1, _mm256_mul_pd(p1, scale)));
+        }
+    }
+    let mut sum = [0.0f64; 4];
+    // SAFETY: `sum` is four f64 long.
+    unsafe { _mm256_storeu_pd(sum.as_mut_ptr(), _mm256_add_pd(lo, hi)) };
+    sum
+}
+
+/// [`symmetric_row`] for rows `c .. c + G` of H at once in AVX2 (each vector of P's row loaded
+/// once for all of them), with the same arithmetic in the same order as `G` calls of it.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn symmetric_rows_avx<const G: usize>(
+    row: &[f64],
+    j: usize,
+    n: usize,
+    h: &[f64],
+    c: usize,
+    hp: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    let len = n - j;
+    assert!(row.len() >= len && (c + G) * n <= h.len().min(hp.len()));
+    let whole = len / 8 * 8;
+    let at = |g: usize| (c + g) * n + j;
+    let hj: [f64; G] = std::array::from_fn(|g| h[at(g)]);
+    let before: [f64; G] = std::array::from_fn(|g| hp[at(g)]);
+    let scale = hj.map(|v| _mm256_set1_pd(v));
+    let mut lo = [_mm256_setzero_pd(); G];
+    let mut hi = [_mm256_setzero_pd(); G];
+    let p = row.as_ptr();
+    let x = h.as_ptr();
+    let y = hp.as_mut_ptr();
+    for i in (0..whole).step_by(8) {
+        // SAFETY: i + 8 <= whole <= len, so every access is within row j of the triangle and
+        // within rows c .. c + G of H and H P (asserted above).
+        unsafe {
+            let (p0, p1) = (_mm256_loadu_pd(p.add(i)), _mm256_loadu_pd(p.add(i + 4)));
+            for g in 0..G {
+                let o = at(g) + i;
+                let (x0, x1) = (_mm256_loadu_pd(x.add(o)), _mm256_loadu_pd(x.add(o + 4)));
+                lo[g] = _mm256_add_pd(lo[g], _mm256_mul_pd(p0, x0));
+                hi[g] = _mm256_add_pd(hi[g], _mm256_mul_pd(p1, x1));
+                let (y0, y1) = (_mm256_loadu_pd(y.add(o)), _mm256_loadu_pd(y.add(o + 4)));
+                _mm256_storeu_pd(y.add(o), _mm256_add_pd(y0, _mm256_mul_pd(p0, scale[g])));
+                _mm256_storeu_pd(y.add(o + 4), _mm256_add_pd(y1, _mm256_mul_pd(p1, scale[g])));
+            }
+        }
+    }
+    for g in 0..G {
+        let mut sum = [0.0f64; 4];
+        // SAFETY: `sum` is four f64 long.
+        unsafe { _mm256_storeu_pd(sum.as_mut_ptr(), _mm256_add_pd(lo[g], hi[g])) };
+        let o = at(g);
+        let mut tail = 0.0;
+        for i in whole..len {
+            tail += row[i] * h[o + i];
+            hp[o + i] += row[i] * hj[g];
+        }
+        hp[o] = before[g] + ((sum[0] + sum[2]) + (sum[1] + sum[3]) + tail);
+    }
+}
+
+/// `row[i] -= Σ_g k[g] hp[g][i]` in the order of g: rows `c .. c + G` of K H P off one row of
+/// P's upper triangle, in one pass. `WIDE`: in AVX2, the same arithmetic.
+#[inline(always)]
+fn downdate<const WIDE: bool, const G: usize>(row: &mut [f64], k: [f64; G], hp: [&[f64]; G]) {
+    let len = hp.iter().fold(row.len(), |l, h| l.min(h.len()));
+    let row = &mut row[..len];
+    let hp = hp.map(|h| &h[..len]);
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if WIDE {
+        done = len / 4 * 4;
+        // SAFETY: WIDE is only set where the CPU has AVX2 (`Mekf::update_wide`); every slice
+        // is `len >= done` long.
+        unsafe { downdate_avx(row, k, hp, done) };
+    }
+    for i in done..len {
+        let mut x = row[i];
+        for g in 0..G {
+            x -= k[g] * hp[g][i];
+        }
+        row[i] = x;
+    }
+}
+
+/// [`downdate`]'s first `done` values (a multiple of 4) in AVX2.
+///
+/// # Safety
+/// The CPU has AVX2, and `row` and every `hp[g]` are at least `done` long.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn downdate_avx<const G: usize>(row: &mut [f64], k: [f64; G], hp: [&[f64]; G], done: usize) {
+    use std::arch::x86_64::*;
+    let k = k.map(|v| _mm256_set1_pd(v));
+    let v = row.as_mut_ptr();
+    for i in (0..done).step_by(4) {
+        // SAFETY: i + 4 <= done, within every slice (the caller's contract).
+        unsafe {
+            let mut x = _mm256_loadu_pd(v.add(i));
+            for g in 0..G {
+                x = _mm256_sub_pd(
+                    x,
+                    _mm256_mul_pd(k[g], _mm256_loadu_pd(hp[g].as_ptr().add(i))),
+                );
+            }
+            _mm256_storeu_pd(v.add(i), x);
+        }
     }
 }
 
@@ -346,6 +557,118 @@ mod tests {
             &first_positions(&truth, &history, &mut s, &mut target),
         );
         assert!(after < before / 10.0, "error {before} -> {after}");
+    }
+
+    /// The packed, grouped update against the filter's equations on a dense P, for τ of 1 to
+    /// 5 (every group size of H's rows): θ and P agree to rounding over a run of corrections.
+    #[test]
+    fn the_packed_update_is_the_dense_definition() {
+        let n = 2 * 7 + 2;
+        for tau in 1..=5 {
+            let m = 2 * tau;
+            let cfg = MekfConfig {
+                p0: 0.5,
+                lambda: 0.98,
+                sigma_r: 1e-3,
+                sigma_q: 1e-4,
+                tau,
+                horizon: T_F,
+                relinearize: false,
+            };
+            let base: Vec<f32> = (0..n).map(|i| (i as f32 * 0.3).cos() * 0.2).collect();
+            let mut f = Mekf::new(&base, cfg);
+            let mut p = vec![0.0f64; n * n];
+            for i in 0..n {
+                p[i * n + i] = 0.5;
+            }
+            let mut theta: Vec<f64> = base.iter().map(|&v| f64::from(v)).collect();
+            for t in 0..12 {
+                let h: Vec<f32> = (0..m * n)
+                    .map(|i| ((i * 7 + t * 13) as f32 * 0.21).sin() * 0.3)
+                    .collect();
+                let e: Vec<f32> = (0..m)
+                    .map(|i| ((i + 3 * t) as f32 * 0.9).cos() * 0.05)
+                    .collect();
+                assert_eq!(f.update(&h, &e), Update::Adapted, "tau {tau} step {t}");
+                let hd: Vec<f64> = h.iter().map(|&v| f64::from(v)).collect();
+                // P Hᵀ (n × m), S = H P Hᵀ + R, K = P Hᵀ S⁻¹ (through Sᵀ = S).
+                let mut pht = vec![0.0; n * m];
+                for i in 0..n {
+                    for c in 0..m {
+                        pht[i * m + c] = (0..n).map(|j| p[i * n + j] * hd[c * n + j]).sum();
+                    }
+                }
+                let mut sm = vec![0.0; m * m];
+                for a in 0..m {
+                    for b in 0..m {
+                        sm[a * m + b] = (0..n).map(|j| hd[a * n + j] * pht[j * m + b]).sum::<f64>()
+                            + if a == b { 1e-3f32 as f64 } else { 0.0 };
+                    }
+                }
+                cholesky(&mut sm, m).unwrap_or_else(|_| panic!("S not positive definite"));
+                // Kᵀ = S⁻¹ (P Hᵀ)ᵀ
+                let mut kt = vec![0.0; m * n];
+                for c in 0..m {
+                    for i in 0..n {
+                        kt[c * n + i] = pht[i * m + c];
+                    }
+                }
+                cholesky_solve(&sm, m, &mut kt, n);
+                for i in 0..n {
+                    theta[i] += (0..m).map(|c| kt[c * n + i] * f64::from(e[c])).sum::<f64>();
+                }
+                let mut next = vec![0.0; n * n];
+                for i in 0..n {
+                    for j in 0..n {
+                        let khp: f64 = (0..m).map(|c| kt[c * n + i] * pht[j * m + c]).sum();
+                        let q = if i == j { 1e-4f32 as f64 } else { 0.0 };
+                        next[i * n + j] = (p[i * n + j] - khp + q) / 0.98f32 as f64;
+                    }
+                }
+                p = next;
+                for i in 0..n {
+                    assert!(
+                        (f64::from(f.theta[i]) - theta[i]).abs() < 1e-5,
+                        "tau {tau} step {t} theta {i}"
+                    );
+                    for j in i..n {
+                        let got = f.p[row_start(n, i) + j - i];
+                        assert!(
+                            (got - p[i * n + j]).abs() < 1e-9 * (1.0 + p[i * n + j].abs()),
+                            "tau {tau} step {t} P[{i}, {j}]: {got} against {}",
+                            p[i * n + j]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The AVX2 build of the update and the portable one keep P and θ bit for bit the same
+    /// (both add in the same order, neither fuses its multiply-adds), τ of 1 to 3.
+    #[test]
+    fn the_wide_update_is_the_portable_one() {
+        let n = 2 * 9 + 2;
+        for tau in 1..=3 {
+            let m = 2 * tau;
+            let cfg = MekfConfig {
+                tau,
+                ..MekfConfig::default()
+            };
+            let base: Vec<f32> = (0..n).map(|i| (i as f32 * 0.3).sin() * 0.2).collect();
+            let (mut wide, mut portable) = (Mekf::new(&base, cfg), Mekf::new(&base, cfg));
+            for t in 0..8 {
+                let h: Vec<f32> = (0..m * n)
+                    .map(|i| ((i * 5 + t * 11) as f32 * 0.17).cos() * 0.3)
+                    .collect();
+                let e: Vec<f32> = (0..m).map(|i| ((i + t) as f32).sin() * 0.02).collect();
+                let a = wide.update(&h, &e);
+                let b = portable.update_body::<false>(&h, &e);
+                assert_eq!(a, b);
+                assert_eq!(wide.theta, portable.theta, "tau {tau} step {t}");
+                assert_eq!(wide.p, portable.p, "tau {tau} step {t}");
+            }
+        }
     }
 
     #[test]

@@ -192,7 +192,9 @@ impl VehicleAdaptation {
         };
         s.work.mekf_updates += 1;
         s.work.mekf_outputs += m as u64;
+        let t_filter = std::time::Instant::now();
         let update = self.filter.update(h, &self.error[..m]);
+        s.work.filter_ns += crate::learned::net::ns_since(t_filter);
         if update == Update::Reset {
             self.clear_memory();
         }

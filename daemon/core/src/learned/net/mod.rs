@@ -509,8 +509,10 @@ pub struct Work {
     pub sgn_ns: u64,
     /// Encoding and decoding every mode, back to map coordinates.
     pub edn_ns: u64,
-    /// Online adaptation's corrections (re-prediction, Jacobian, filter update).
+    /// Online adaptation's corrections (re-prediction, Jacobian, filter update)...
     pub mekf_ns: u64,
+    /// ...of which the filter update.
+    pub filter_ns: u64,
     /// SGN forwards, their nodes, and the node pairs of their attention.
     pub sgn_graphs: u64,
     pub sgn_nodes: u64,
@@ -537,6 +539,7 @@ impl Work {
             sgn_ns: d(self.sgn_ns, earlier.sgn_ns),
             edn_ns: d(self.edn_ns, earlier.edn_ns),
             mekf_ns: d(self.mekf_ns, earlier.mekf_ns),
+            filter_ns: d(self.filter_ns, earlier.filter_ns),
             sgn_graphs: d(self.sgn_graphs, earlier.sgn_graphs),
             sgn_nodes: d(self.sgn_nodes, earlier.sgn_nodes),
             sgn_pairs: d(self.sgn_pairs, earlier.sgn_pairs),
@@ -557,6 +560,7 @@ impl Work {
         self.sgn_ns += o.sgn_ns;
         self.edn_ns += o.edn_ns;
         self.mekf_ns += o.mekf_ns;
+        self.filter_ns += o.filter_ns;
         self.sgn_graphs += o.sgn_graphs;
         self.sgn_nodes += o.sgn_nodes;
         self.sgn_pairs += o.sgn_pairs;

@@ -24,6 +24,7 @@ use hatn_core::data::{ReadOptions, read_file};
 use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor, PrepareWork};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
+use hatn_core::learned::model::StageFlops;
 use hatn_core::learned::net::Work;
 use hatn_core::map::Map;
 use hatn_types::{MAX_AGENTS, PerceptionSnapshot, PredictionFrame, status};
@@ -132,6 +133,10 @@ pub struct BenchReport {
     pub flops_per_tick_64: Option<f64>,
     /// `flops_per_tick_64` over the time of the networks and filters (SGN, EDN, MEKF).
     pub model_gflops_64: Option<f64>,
+    /// `flops_per_tick_64` by stage (`sgn`, `edn`, `mekf`), and each stage's FLOPs over its
+    /// own time: where the arithmetic is, and how fast each stage runs it.
+    pub flops_by_stage_64: BTreeMap<String, f64>,
+    pub gflops_by_stage_64: BTreeMap<String, f64>,
     /// All per-vehicle state: the slot the engine preallocates for a track plus what serving
     /// a vehicle grows (buffers, route inference, filter), heap as allocated.
     pub bytes_per_vehicle: Option<f64>,
@@ -154,7 +159,7 @@ struct Probe {
 
 trait Probed: Predictor + Sized {
     fn probe(engine: &Engine<Self>) -> Option<Probe>;
-    fn flops(&self, _work: &Work) -> Option<u64> {
+    fn flops(&self, _work: &Work) -> Option<StageFlops> {
         None
     }
 }
@@ -166,8 +171,8 @@ impl Probed for HatnPredictor {
             prepare: engine.predictor().prepare_work(),
         })
     }
-    fn flops(&self, work: &Work) -> Option<u64> {
-        Some(self.model().flops(work))
+    fn flops(&self, work: &Work) -> Option<StageFlops> {
+        Some(self.model().flops_by_stage(work))
     }
 }
 
@@ -191,7 +196,7 @@ struct TickSample {
     allocations: Option<usize>,
     work: Work,
     prepare: PrepareWork,
-    flops: Option<u64>,
+    flops: Option<StageFlops>,
 }
 
 /// The ticks of one engine (one vehicle count, one thread count), and its memory.
@@ -370,6 +375,7 @@ fn stages_of(samples: &[TickSample]) -> BTreeMap<String, f64> {
     put("sgn", &|s| s.work.sgn_ns);
     put("edn", &|s| s.work.edn_ns);
     put("mekf", &|s| s.work.mekf_ns);
+    put("mekf_filter_update", &|s| s.work.filter_ns);
     // Fallback predictions of the vehicles the model does not serve, and writing the frame.
     put("other", &|s| {
         let w = &s.work;
@@ -427,6 +433,8 @@ fn report(
         flops_per_tick: None,
         flops_per_tick_64: None,
         model_gflops_64: None,
+        flops_by_stage_64: BTreeMap::new(),
+        gflops_by_stage_64: BTreeMap::new(),
         bytes_per_vehicle: None,
         bytes_per_slot_preallocated: None,
         bytes_per_vehicle_grown: None,
@@ -462,17 +470,48 @@ fn report(
             }
             if *n == r.stage_vehicles {
                 r.stages_us = stages_of(&run.samples);
-                let flops: Vec<u64> = run.samples.iter().filter_map(|s| s.flops).collect();
-                if !flops.is_empty() {
-                    let mean = flops.iter().sum::<u64>() as f64 / flops.len() as f64;
+                let measured: Vec<(StageFlops, Work)> = run
+                    .samples
+                    .iter()
+                    .filter_map(|s| s.flops.map(|f| (f, s.work)))
+                    .collect();
+                if !measured.is_empty() {
+                    let ticks = measured.len() as f64;
+                    let at_64 = *n == STAGE_VEHICLES;
+                    for (name, flops, ns) in [
+                        (
+                            "sgn",
+                            measured.iter().map(|(f, _)| f.sgn).sum::<u64>(),
+                            measured.iter().map(|(_, w)| w.sgn_ns).sum::<u64>(),
+                        ),
+                        (
+                            "edn",
+                            measured.iter().map(|(f, _)| f.edn).sum(),
+                            measured.iter().map(|(_, w)| w.edn_ns).sum(),
+                        ),
+                        (
+                            "mekf",
+                            measured.iter().map(|(f, _)| f.mekf).sum(),
+                            measured.iter().map(|(_, w)| w.mekf_ns).sum(),
+                        ),
+                    ] {
+                        if at_64 {
+                            r.flops_by_stage_64
+                                .insert(name.to_owned(), flops as f64 / ticks);
+                            if ns > 0 {
+                                r.gflops_by_stage_64
+                                    .insert(name.to_owned(), flops as f64 / ns as f64);
+                            }
+                        }
+                    }
+                    let total: u64 = measured.iter().map(|(f, _)| f.total()).sum();
+                    let mean = total as f64 / ticks;
                     r.flops_per_tick = Some(mean);
-                    r.flops_per_tick_64 = (*n == STAGE_VEHICLES).then_some(mean);
-                    let model_ns: u64 = run
-                        .samples
+                    r.flops_per_tick_64 = at_64.then_some(mean);
+                    let model_ns: u64 = measured
                         .iter()
-                        .map(|s| s.work.sgn_ns + s.work.edn_ns + s.work.mekf_ns)
+                        .map(|(_, w)| w.sgn_ns + w.edn_ns + w.mekf_ns)
                         .sum();
-                    let total: u64 = flops.iter().sum();
                     r.model_gflops_64 = (model_ns > 0).then(|| total as f64 / model_ns as f64);
                 }
             }
