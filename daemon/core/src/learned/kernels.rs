@@ -170,20 +170,23 @@ fn matmul_body<M: MulAdd>(
     d_out: usize,
     y: &mut [f32],
 ) {
-    // Rows in groups that share each load of W (the SGN runs a row per node and step, the EDN
-    // a row per mode or vehicle): four, then a last group of three or two; eight to nine
-    // accumulators per block, enough independent sums to hide the FMA latency.
+    // Rows in pairs that share each load of W (the SGN runs a row per node and step, the EDN
+    // a row per mode), 32 columns at a time: eight accumulators, enough independent sums to
+    // hide the FMA latency, and two broadcasts and four loads of W per eight multiply-adds.
+    // Measured alone on this project's shapes (64 × 192, 64 × 64, 32 × 96), pairs ran at
+    // 75–78 GFLOP/s where groups of four rows (16 columns) ran at 34–60. An odd row count
+    // starts with a group of three (24 columns) where the columns are a multiple of 24 (about
+    // as fast as a pair there), else ends with a single row.
     let mut r = 0;
-    while r + 4 <= rows {
-        row_group::<M, 4, 16>(x, r, d_in, w, d_out, y);
-        r += 4;
+    if !rows.is_multiple_of(2) && rows >= 3 && d_out.is_multiple_of(24) {
+        row_group::<M, 3, 24>(x, r, d_in, w, d_out, y);
+        r = 3;
     }
-    match rows - r {
-        3 => row_group::<M, 3, 24>(x, r, d_in, w, d_out, y),
-        2 => row_group::<M, 2, 32>(x, r, d_in, w, d_out, y),
-        _ => {}
+    while r + 2 <= rows {
+        row_group::<M, 2, 32>(x, r, d_in, w, d_out, y);
+        r += 2;
     }
-    if rows - r < 2 {
+    if r < rows {
         single_rows::<M>(x, r, rows, d_in, w, d_out, y);
     }
 }
@@ -444,10 +447,12 @@ mod tests {
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() < 1e-5);
         }
-        // Row groups of four, three and two, their column blocks and the tails, and single
-        // rows, against the definition.
-        let (d_in, d_out) = (11, 41);
-        for rows in [1, 2, 3, 4, 5, 6, 7, 9] {
+        // Row pairs, the group of three (columns a multiple of 24), their column blocks and
+        // the tails, and single rows, against the definition.
+        for (d_in, d_out, rows) in [11, 41, 48]
+            .into_iter()
+            .flat_map(|d_out| [1, 2, 3, 4, 5, 6, 7, 9].map(|rows| (11, d_out, rows)))
+        {
             let x: Vec<f32> = (0..rows * d_in)
                 .map(|i| {
                     if i % 5 == 0 {
