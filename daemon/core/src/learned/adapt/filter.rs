@@ -142,9 +142,14 @@ impl Mekf {
                     unsafe { symmetric_rows_avx::<4>(row, j, n, h, c, hp) };
                     c += 4;
                 }
+                while c < m {
+                    // SAFETY: as above.
+                    unsafe { symmetric_rows_avx::<1>(row, j, n, h, c, hp) };
+                    c += 1;
+                }
             }
             for c in c..m {
-                symmetric_row::<WIDE>(row, j, n, h, c, hp);
+                symmetric_row(row, j, n, h, c, hp);
             }
         }
         // S = H P Hᵀ + R (m × m), then its Cholesky factor L (lower, in place).
@@ -217,16 +222,9 @@ fn row_start(n: usize, r: usize) -> usize {
 
 /// Row `j` of P's upper triangle (`row`, columns `j..n`) into row `c` of H P (`hp`, `m × n`,
 /// from H `h`): `hp_c[j] += row · h_c[j..]`, and `hp_c[i] += h_c[j] row[i - j]` for `i > j`.
-/// `WIDE`: in AVX2 (the caller runs with it), the same arithmetic in the same order.
+/// The portable build's; [`symmetric_rows_avx`] is the same arithmetic in the same order.
 #[inline(always)]
-fn symmetric_row<const WIDE: bool>(
-    row: &[f64],
-    j: usize,
-    n: usize,
-    h: &[f64],
-    c: usize,
-    hp: &mut [f64],
-) {
+fn symmetric_row(row: &[f64], j: usize, n: usize, h: &[f64], c: usize, hp: &mut [f64]) {
     let hc = &h[c * n + j..(c + 1) * n];
     let out = &mut hp[c * n + j..(c + 1) * n];
     let len = row.len().min(hc.len()).min(out.len());
@@ -236,27 +234,16 @@ fn symmetric_row<const WIDE: bool>(
     // which the dot product already has.
     let before = out[0];
     let whole = len / 8 * 8;
-    // Eight partial sums, four lanes by two: two vectors, so the adds do not wait on each
-    // other (the compiler's own vectorisation of this loop was scalar code).
-    let mut sum = [0.0f64; 4];
-    #[cfg(target_arch = "x86_64")]
-    if WIDE {
-        // SAFETY: WIDE is only set where the CPU has AVX2 (`Mekf::update_wide`), and every
-        // access is within the first `whole <= len` values of slices `len` long.
-        unsafe { sum = symmetric_row_avx(row, hc, out, hj, whole) };
-    }
-    if !WIDE || cfg!(not(target_arch = "x86_64")) {
-        let (mut lo, mut hi) = ([0.0f64; 4], [0.0f64; 4]);
-        for i in (0..whole).step_by(8) {
-            for l in 0..4 {
-                lo[l] += row[i + l] * hc[i + l];
-                hi[l] += row[i + 4 + l] * hc[i + 4 + l];
-                out[i + l] += row[i + l] * hj;
-                out[i + 4 + l] += row[i + 4 + l] * hj;
-            }
-        }
+    // Eight partial sums, four lanes by two: two vectors' worth, so the adds do not wait on
+    // each other (the compiler's own vectorisation of this loop was scalar code, hence the
+    // AVX2 version by hand).
+    let (mut lo, mut hi) = ([0.0f64; 4], [0.0f64; 4]);
+    for i in (0..whole).step_by(8) {
         for l in 0..4 {
-            sum[l] = lo[l] + hi[l];
+            lo[l] += row[i + l] * hc[i + l];
+            hi[l] += row[i + 4 + l] * hc[i + 4 + l];
+            out[i + l] += row[i + l] * hj;
+            out[i + 4 + l] += row[i + 4 + l] * hj;
         }
     }
     let mut tail = 0.0;
@@ -264,46 +251,13 @@ fn symmetric_row<const WIDE: bool>(
         tail += row[i] * hc[i];
         out[i] += row[i] * hj;
     }
+    let sum: [f64; 4] = std::array::from_fn(|l| lo[l] + hi[l]);
     out[0] = before + ((sum[0] + sum[2]) + (sum[1] + sum[3]) + tail);
 }
 
-/// [`symmetric_row`]'s vector part in AVX2: the lane sums `lo + hi`.
-///
-/// # Safety
-/// The CPU has AVX2, and `row`, `hc` and `out` are at least `whole` long, a multiple of 8.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn symmetric_row_avx(
-    row: &[f64],
-    hc: &[f64],
-    out: &mut [f64],
-    hj: f64,
-    whole: usize,
-) -> [f64; 4] {
-    use std::arch::x86_64::*;
-    let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-    let scale = _mm256_set1_pd(hj);
-    let (p, x, y) = (row.as_ptr(), hc.as_ptr(), out.as_mut_ptr());
-    for i in (0..whole).step_by(8) {
-        // SAFETY: i + 8 <= whole, within all three slices (the caller's contract).
-        unsafe {
-            let (p0, p1) = (_mm256_loadu_pd(p.add(i)), _mm256_loadu_pd(p.add(i + 4)));
-            let (x0, x1) = (_mm256_loadu_pd(x.add(i)), _mm256_loadu_pd(x.add(i + 4)));
-            lo = _mm256_add_pd(lo, _mm256_mul_pd(p0, x0));
-            hi = _mm256_add_pd(hi, _mm256_mul_pd(p1, x1));
-            let (y0, y1) = (_mm256_loadu_pd(y.add(i)), _mm256_loadu_pd(y.add(i + 4)));
-            _mm256_storeu_pd(y.add(i), _mm256_add_pd(y0, _mm256_mul_pd(p0, scale)));
-            _mm256_storeu_pd(y.add(i + 4), _mm256_add_pd(y1, _mm256_mul_pd(p1, scale)));
-        }
-    }
-    let mut sum = [0.0f64; 4];
-    // SAFETY: `sum` is four f64 long.
-    unsafe { _mm256_storeu_pd(sum.as_mut_ptr(), _mm256_add_pd(lo, hi)) };
-    sum
-}
-
 /// [`symmetric_row`] for rows `c .. c + G` of H at once in AVX2 (each vector of P's row loaded
-/// once for all of them), with the same arithmetic in the same order as `G` calls of it.
+/// once for all of them), with the same arithmetic in the same order as `G` calls of it:
+/// lanes `l` and `l + 4` of each eight summed apart, then lane by lane.
 ///
 /// # Safety
 /// The CPU has AVX2.
