@@ -10,8 +10,8 @@ pub struct Mekf {
     base: Vec<f32>,
     pub theta: Vec<f32>,
     /// P's upper triangle, packed by rows (row r holds columns r..n, from [`row_start`]): P is
-    /// symmetric, and this halves what each update reads and writes (the whole P was 135 KB
-    /// a vehicle, read from beyond L2 at every update). The filter's own arithmetic is in f64:
+    /// symmetric, and this halves what each update reads and writes and what each vehicle
+    /// holds (68 KB for 130 parameters, against 135 KB for all of P). The filter's own arithmetic is in f64:
     /// with τ > 2 the rows of H are nearly parallel (successive positions), H P Hᵀ spans four
     /// or five decades above R, and f32 loses P's positive definiteness within a few hundred
     /// corrections.
