@@ -1,9 +1,10 @@
 //! The few numeric kernels the served networks spend their time in: a dense product, a dot
 //! product and the gate activations. Activations use a branch-free exponential (Cephes' `expf`
 //! polynomial, about 1e-7 relative error), so loops over them vectorise; libm's `tanhf` and
-//! `expf` took 40 % of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same loops are compiled
-//! for those instructions, with the products' and dot products' multiply-adds fused (so their
-//! last bits differ from the portable build's; both are within 1e-5 of the definition).
+//! `expf` took 40 % of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same
+//! loops are compiled for those instructions, with the multiply-adds of the products, the dot
+//! products and the vector activations' polynomials fused (so their last bits differ from the
+//! portable build's; both are within 1e-5 of the definition).
 
 /// `e^x`, branch-free; inputs are clamped to the range where `f32` neither overflows nor goes
 /// subnormal.
@@ -400,7 +401,7 @@ fn gru_block<M: MulAdd, const B: usize>(
     }
     for k in 0..B {
         let both = 1.0 / (dz[k] * dr[k]);
-        // dz becomes z, dr the reset gate's n input.
+        // r = 1 / d_r = d_z · both, then z = 1 / d_z = d_r · both in dz's place.
         let r = dz[k] * both;
         dz[k] = dr[k] * both;
         c[k] = M::mul_add(r, ghn[k], gxn[k]);
