@@ -56,11 +56,18 @@ fn bench_reports_every_figure_of_the_full_pipeline() {
         let t = num(&v, &["stages_us", stage]);
         assert!(t.is_finite() && t > 0.0, "stage {stage} = {t}");
     }
+    // The filter update is part of the adaptation's time.
+    let filter = num(&v, &["stages_us", "mekf_filter_update"]);
+    assert!(
+        filter > 0.0 && filter <= num(&v, &["stages_us", "mekf"]),
+        "filter {filter}"
+    );
     assert!(num(&v, &["flops_per_tick"]) > 0.0);
     assert!(
         v["flops_per_tick_64"].is_null(),
         "64 vehicles were not asked for"
     );
+    assert_eq!(v["flops_by_stage_64"], serde_json::json!({}));
     // The counting allocator is the hatn binary's: memory per vehicle is measured.
     let bytes = num(&v, &["bytes_per_vehicle"]);
     assert!(
@@ -84,6 +91,34 @@ fn bench_reports_every_figure_of_the_full_pipeline() {
     assert!(num(ipc, &["frames_met_awake"]) > 0.0);
     assert!(std::fs::metadata(&plot).is_ok_and(|m| m.len() > 0));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// At 64 vehicles the FLOPs are split by stage, the parts summing to the tick's, each with the
+/// speed its stage ran them at.
+#[test]
+fn bench_splits_the_flops_of_a_64_vehicle_tick_by_stage() {
+    quiet_iceoryx();
+    let v = hatn_json(&[
+        "bench",
+        "--json",
+        "--no-ipc",
+        "--vehicles",
+        "64",
+        "--ticks",
+        "2",
+        "--warm-up",
+        "12",
+    ]);
+    let total = num(&v, &["flops_per_tick_64"]);
+    let mut sum = 0.0;
+    for stage in ["sgn", "edn", "mekf"] {
+        let flops = num(&v, &["flops_by_stage_64", stage]);
+        assert!(flops > 0.0, "{stage}: {flops}");
+        let speed = num(&v, &["gflops_by_stage_64", stage]);
+        assert!(speed.is_finite() && speed > 0.0, "{stage}: {speed} GFLOP/s");
+        sum += flops;
+    }
+    assert!((sum - total).abs() <= 1e-9 * total, "{sum} against {total}");
 }
 
 #[test]
