@@ -77,14 +77,10 @@ impl LearnedModel {
         })
     }
 
-    /// Floating-point operations of `work` (a multiply-add counts two; activations and the
-    /// geometry around the networks are not counted): `hatn bench`'s FLOP figure.
-    pub fn flops(&self, work: &Work) -> u64 {
-        self.flops_by_stage(work).total()
-    }
-
-    /// [`LearnedModel::flops`] split by stage: SGN, EDN (encoding and decoding), online
-    /// adaptation (the Jacobian's tangents and rows, and the filter update).
+    /// Floating-point operations of `work` by stage (a multiply-add counts two; activations and
+    /// the geometry around the networks are not counted): SGN, EDN (encoding and decoding),
+    /// online adaptation (the Jacobian's tangents and rows, and the filter update). `hatn
+    /// bench`'s FLOP figures; [`StageFlops::total`] is the tick's.
     pub fn flops_by_stage(&self, work: &Work) -> StageFlops {
         let (node, pair) = self.sgn.flops_per_node_and_pair();
         let (tangent, jacobian_step) = self.edn.jacobian_flops();

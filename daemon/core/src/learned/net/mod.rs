@@ -496,7 +496,7 @@ pub struct Scratch {
 
 /// Time and work of the model's stages, summed over the calls that used one [`Scratch`]
 /// (hatnd keeps one per track slot): what `hatn bench` splits a tick by, and counts its
-/// floating-point operations from ([`super::LearnedModel::flops`]). Reading the clock costs
+/// floating-point operations from ([`super::LearnedModel::flops_by_stage`]). Reading the clock costs
 /// tens of nanoseconds; a vehicle costs hundreds of microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Work {
