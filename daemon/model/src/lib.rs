@@ -3,8 +3,9 @@
 //! 0.22, the feature function shared by training and serving, the offline dataset, training,
 //! and model directories.
 //!
-//! Backend: see [`model::CpuBackend`]; training runs on burn-flex by default (measured faster
-//! than burn-ndarray on one training step, see the commit that chose it).
+//! Backend: see [`model::CpuBackend`]; training runs on burn-flex by default, which is faster
+//! than burn-ndarray per training step (`examples/step_timing.rs` times both; the figures are
+//! in `docs/performance.md`).
 
 pub mod dataset;
 pub mod model;

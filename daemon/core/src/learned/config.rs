@@ -31,9 +31,9 @@ pub struct SgnConfig {
     pub temporal: bool,
     /// Whether each node's goal mixture is centred on its rear-boundary vehicle's constant-speed
     /// 3 s distance (the means are offsets from it) instead of on zero: the network learns how
-    /// far a vehicle departs from its speed, not the distance itself. Off by default: over three
-    /// seeds it did no better zero-shot and worse on validation (see the README). A config
-    /// without the key (models trained before it) means false.
+    /// far a vehicle departs from its speed, not the distance itself. Off by default (why:
+    /// `CHANGELOG.md`, 2026-12-22). A config without the key (models trained before it) means
+    /// false.
     #[serde(default)]
     pub goal_from_speed: bool,
 }
@@ -79,8 +79,7 @@ pub struct EdnConfig {
     /// `1 + near_weight / k` (normalised to a mean of 1). The decoder is autoregressive, so
     /// with equal weights its first outputs are tuned for the far steps they feed; this
     /// buys back the first tenths of a second. 0: plain mean displacement (and what a config
-    /// without the key means). On MA 000–011 / 012–015, 0 → 10 → 30 gave ADE 0.3 s 0.0065 →
-    /// 0.0057 → 0.0055 m and ADE 3 s 0.430 → 0.421 → 0.421 m.
+    /// without the key means).
     #[serde(default)]
     pub near_weight: f64,
     /// A linear path from the whole history straight to the 30 increments, added to what the
@@ -92,20 +91,19 @@ pub struct EdnConfig {
     pub skip: bool,
     /// With `skip`: the skip path is fitted after the EDN has trained without it, on what the
     /// trained EDN leaves on the training rows (toward the SGN's goals, as served), instead of
-    /// before the EDN trains (then held while it trains). Served the same way. Fitted after,
-    /// it costs less when positions are noisier than those it was fitted on: on MA 012–015
-    /// with 2 cm of noise added, fitted on clean tracks, ADE 3 s 2.19 m against 2.75 fitted
-    /// before and 1.61 without a skip path; fitted on equally noisy tracks, 0.683 against 0.686
-    /// without (see the README). Ignored without `skip`; false is what a config without the
-    /// key means.
+    /// before the EDN trains (then held while it trains). Served the same way. A skip path
+    /// fitted on smoothed tracks amplifies noise in the positions it is served (less so fitted
+    /// after than before); fitted on tracks as noisy as those served, it still helps
+    /// (`docs/results.md`, "The skip path and position noise"). Ignored without `skip`; false
+    /// is what a config without the key means.
     #[serde(default)]
     pub skip_after: bool,
     /// With `skip_after`: the same least-squares fit also weighs, per step and coordinate, how
     /// much of the decoder's own change of the increment is kept (`edn.gain`: each increment is
     /// the current one plus gain × the decoder's change plus the skip path). The decoder's
-    /// first changes are mostly noise the linear path estimates better: fitted on MA 000–011,
-    /// the gains start at 0.7 (along) and 0.27 (across) and reach 1 by about 2 s. False: the
-    /// decoder's change is kept whole, and what a config without the key means.
+    /// first changes are mostly noise the linear path estimates better, so the fitted gains
+    /// start below 1 and reach about 1 at long horizons. False: the decoder's change is kept
+    /// whole, and what a config without the key means.
     #[serde(default)]
     pub skip_gain: bool,
 }

@@ -68,8 +68,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_temporal: bool,
     /// Centre each node's goal mixture on its vehicle's constant-speed 3 s distance
-    /// (`sgn.goal_from_speed`, off by default; the network learns the departure from it). See
-    /// the README.
+    /// (`sgn.goal_from_speed`, off by default; the network learns the departure from it).
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
     pub goal_from_speed: Option<bool>,
     /// Extra loss weight of the near horizon (`edn.near_weight`: step k weighs 1 + W/k).
@@ -82,7 +81,7 @@ pub struct TrainArgs {
     /// The EDN's linear skip path from the history to the increments (`edn.skip`,
     /// `edn.skip_after`, `edn.skip_gain`): fitted after the EDN has trained without it, with
     /// gains on the EDN's changes (the default) or without, before (and held while the EDN
-    /// trains), or none. See the README on the skip path.
+    /// trains), or none. See docs/results.md on the skip path and position noise.
     #[arg(long, value_enum)]
     pub skip: Option<SkipFit>,
     /// CPU backend.

@@ -67,23 +67,19 @@ pub struct MekfConfig {
 }
 
 impl Default for MekfConfig {
-    /// MEKF_MAME's p0 and λ; τ, σ_r, σ_q and the horizon swept on MA 010–011 with the model
-    /// trained on MA 000–011 (`hatn eval --adapt`, ADE at 0.3 s and 3 s against the trained
-    /// layer on the same samples):
-    /// - σ_r (m²): MEKF_MAME's 1 barely moves θ on millimetre errors; 1e-2 … 1e-5 cut the
-    ///   0.3 s error more and more, 1e-6 overshoots (resets).
-    /// - τ: 2 beats 1 (−21 % against −7 % at 0.3 s) and 3 (−15 %); ADE 1 (the re-predicted
-    ///   past) keeps falling with τ, the paper's trade-off.
-    /// - relinearize: linearised at the prediction's parameters (MEKF_MAME), τ ≥ 3 diverges
-    ///   (+216 % at τ = 3, σ_r 1e-5); at the current ones no setting swept diverged.
-    /// - horizon: over all 30 steps the adapted residual acts as an acceleration and ADE at 3 s
-    ///   rises 2–7 %; adapting the first 3 steps keeps the 0.3 s gain and leaves 3 s unchanged.
-    /// - σ_q (swept again for the model trained with the near-horizon weight): without process
-    ///   noise P collapses along the directions a vehicle's errors excite and the filter stops
-    ///   following it; 1e-5 keeps it responsive (−18.1 % at 0.3 s against −14.2 % with 0;
-    ///   3e-6 −17.7 %, 3e-5 −16.2 %, 1e-4 −11.1 %). Forgetting does the same (λ 0.98 −17.7 %,
-    ///   λ 0.95 resets), as do p0 1e-3 or λ 0.99 beside σ_q (−18.5 %): a flat optimum; p0 and
-    ///   λ keep MEKF_MAME's values.
+    /// MEKF_MAME's p0 and λ; τ, σ_r, σ_q and the horizon chosen by `hatn eval --adapt` on
+    /// validation recordings (the sweeps are in `CHANGELOG.md`):
+    /// - σ_r (m²): small, since the errors corrected are millimetres (MEKF_MAME's 1 barely
+    ///   moves θ on them; a much smaller one overshoots and resets).
+    /// - τ: 2, the short-term gain's peak; a longer τ fits the re-predicted past better (ADE 1)
+    ///   and the near future worse, the paper's trade-off.
+    /// - relinearize: on, since at the prediction's parameters (MEKF_MAME) the filter diverges
+    ///   from τ = 3.
+    /// - horizon: 3, since over all 30 steps the adapted residual acts as an acceleration and
+    ///   the 3 s error rises.
+    /// - σ_q: some process noise, since without it P collapses along the directions a
+    ///   vehicle's errors excite and the filter stops following it; forgetting (λ < 1) does
+    ///   about the same, so λ keeps MEKF_MAME's value.
     fn default() -> Self {
         Self {
             p0: 1e-2,
