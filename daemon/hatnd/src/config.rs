@@ -1,7 +1,12 @@
 //! hatnd settings: defaults, overridden by a TOML file, overridden by the command line.
 //!
 //! One struct serves both the file and the command line, so every key of `hatnd.toml` is also
-//! a flag (`forget_after_s` <-> `--forget-after-s`) and `hatnd --help` documents both.
+//! a flag (`forget_after_s` <-> `--forget-after-s`) and `hatnd --help` documents both. The log
+//! filter has one more layer: `RUST_LOG`, when set, wins over the file's `log` (and `--log`
+//! over both), so `RUST_LOG=debug hatnd --config ...` is heard.
+//!
+//! [`ServiceConfig::to_toml`] writes a resolved configuration back as a file of settings that
+//! resolves to the same configuration (`hatnd --check` prints it).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -121,7 +126,8 @@ pub struct Settings {
     #[arg(long)]
     pub max_jump_m: Option<f32>,
     /// Log filter (tracing EnvFilter syntax, e.g. `info` or `hatn=debug`; debug shows per-stage
-    /// timings); RUST_LOG is used when neither this nor the file sets it [default: info]
+    /// timings); RUST_LOG, when set, wins over the file's `log`, and this flag over both
+    /// [default: info]
     #[arg(long)]
     pub log: Option<String>,
 }
@@ -163,6 +169,23 @@ impl Settings {
         })
     }
 
+    /// The layer `RUST_LOG` makes (its value, `std::env::var_os("RUST_LOG")`): the log filter
+    /// when it is set and not empty, nothing else.
+    pub fn from_rust_log(value: Option<std::ffi::OsString>) -> anyhow::Result<Self> {
+        let log = match value {
+            None => None,
+            Some(v) if v.is_empty() => None,
+            Some(v) => Some(
+                v.into_string()
+                    .map_err(|v| anyhow::anyhow!("RUST_LOG = {v:?} is not UTF-8"))?,
+            ),
+        };
+        Ok(Settings {
+            log,
+            ..Settings::default()
+        })
+    }
+
     /// `self` where set, else `lower`.
     pub fn over(self, lower: Settings) -> Settings {
         Settings {
@@ -199,6 +222,9 @@ impl Settings {
     }
 }
 
+/// The log filter when nothing sets one.
+pub const DEFAULT_LOG: &str = "info";
+
 /// Resolved, checked settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServiceConfig {
@@ -215,6 +241,7 @@ pub struct ServiceConfig {
     pub announce_frames: bool,
     /// How long before and after the next snapshot is due hatnd polls for it (`spin_for_input_ms`).
     pub spin_for_input: Duration,
+    /// The tracing filter (`info` unless set).
     pub log: Option<String>,
     pub engine: EngineConfig,
 }
@@ -264,9 +291,10 @@ impl ServiceConfig {
                     ms.is_finite() && (0.0..=1000.0).contains(&ms),
                     "spin_for_input_ms = {ms} must be between 0 and 1000"
                 );
-                Duration::from_secs_f64(ms / 1e3)
+                // Whole nanoseconds, so that `to_toml`'s milliseconds give it back exactly.
+                Duration::from_nanos((ms * 1e6).round() as u64)
             },
-            log: s.log,
+            log: Some(s.log.unwrap_or_else(|| DEFAULT_LOG.to_owned())),
             engine: EngineConfig {
                 max_tracks: s.max_tracks.unwrap_or(d.max_tracks),
                 forget_after_s: s.forget_after_s.unwrap_or(d.forget_after_s),
@@ -292,6 +320,57 @@ impl ServiceConfig {
         Ok(cfg)
     }
 
+    /// The settings that resolve to this configuration, every value set (map, model, origin
+    /// only when given).
+    pub fn to_settings(&self) -> Settings {
+        let e = &self.engine;
+        let mekf = self.adapt;
+        Settings {
+            prefix: Some(self.prefix.clone()),
+            map: self.map.clone(),
+            origin: match self.origin {
+                Origin::Auto => None,
+                Origin::LatLon(lat, lon) => Some(format!("{lat},{lon}")),
+            },
+            model: self.model.clone(),
+            adapt: self.model.is_some().then_some(mekf.is_some()),
+            mekf_p0: mekf.map(|m| m.p0),
+            mekf_lambda: mekf.map(|m| m.lambda),
+            mekf_sigma_r: mekf.map(|m| m.sigma_r),
+            mekf_sigma_q: mekf.map(|m| m.sigma_q),
+            mekf_tau: mekf.map(|m| m.tau),
+            mekf_horizon: mekf.map(|m| m.horizon),
+            mekf_relinearize: mekf.map(|m| m.relinearize),
+            heartbeat_ms: Some(self.heartbeat_ms),
+            poll_ms: Some(self.poll_ms),
+            cleanup_every_s: Some(self.cleanup_every_s),
+            announce_frames: Some(self.announce_frames),
+            spin_for_input_ms: Some(self.spin_for_input.as_nanos() as f64 / 1e6),
+            threads: Some(e.threads),
+            parallel_min_agents: Some(e.parallel_min_agents),
+            max_tracks: Some(e.max_tracks),
+            forget_after_s: Some(e.forget_after_s),
+            max_forward_jump_s: Some(e.max_forward_jump_s),
+            clock_reset_after: Some(e.clock_reset_after),
+            max_speed_mps: Some(e.limits.max_speed_mps),
+            max_abs_coord_m: Some(e.limits.max_abs_coord_m),
+            max_size_m: Some(e.limits.max_size_m),
+            max_accel_mps2: Some(e.limits.max_accel_mps2),
+            max_jump_m: Some(e.limits.max_jump_m),
+            log: self.log.clone(),
+        }
+    }
+
+    /// This configuration as a `hatnd.toml` that resolves to it again.
+    pub fn to_toml(&self) -> anyhow::Result<String> {
+        let body = toml::to_string(&self.to_settings())
+            .context("the configuration cannot be written as TOML (a path that is not UTF-8?)")?;
+        Ok(format!(
+            "# hatnd configuration as resolved from the defaults, the --config file, RUST_LOG \
+             and the flags.\n{body}"
+        ))
+    }
+
     fn check(&self) -> anyhow::Result<()> {
         let p = &self.prefix;
         let prefix_ok = !p.is_empty()
@@ -301,6 +380,18 @@ impl ServiceConfig {
             prefix_ok,
             "prefix '{p}' is invalid (use letters, digits, '-', '_', '.' and '/')"
         );
+        for leaf in [
+            hatn_types::service::PERCEPTION,
+            hatn_types::service::PREDICTIONS,
+            hatn_types::service::HEARTBEAT,
+        ] {
+            crate::ports::name(p, leaf).with_context(|| format!("prefix '{p}'"))?;
+        }
+        if let Some(f) = &self.log {
+            tracing_subscriber::EnvFilter::builder()
+                .parse(f)
+                .map_err(|e| anyhow::anyhow!("log = '{f}' is not a tracing filter: {e}"))?;
+        }
         anyhow::ensure!(
             (1..=60_000).contains(&self.heartbeat_ms),
             "heartbeat_ms = {} is out of range 1..=60000",
@@ -441,6 +532,98 @@ mod tests {
             let e = ServiceConfig::resolve(s).unwrap_err().to_string();
             assert!(e.contains(word) && !e.contains('\n'), "{toml}: {e}");
         }
+    }
+
+    /// `resolve(print(resolve(x))) == resolve(x)`, and printing is stable.
+    fn round_trips(settings: Settings) {
+        let first = ServiceConfig::resolve(settings).unwrap();
+        let printed = first.to_toml().unwrap();
+        let again = ServiceConfig::resolve(Settings::from_toml(&printed).unwrap())
+            .unwrap_or_else(|e| panic!("{e:#}\n{printed}"));
+        assert_eq!(again, first, "{printed}");
+        assert_eq!(again.to_toml().unwrap(), printed);
+    }
+
+    #[test]
+    fn the_printed_configuration_resolves_to_itself() {
+        round_trips(Settings::default());
+        round_trips(Settings::from_toml(include_str!("../deploy/hatnd.toml")).unwrap());
+        round_trips(
+            Settings::from_toml(
+                "prefix = \"a/b.c\"\nmap = \"/maps/x y.osm\"\nmodel = \"rel/model\"\n\
+                 origin = \"48.1371234567, -11.5750000001\"\nadapt = true\nmekf_p0 = 0.0123\n\
+                 mekf_lambda = 0.9999\nmekf_sigma_r = 1e-5\nmekf_sigma_q = 0.3\nmekf_tau = 3\n\
+                 mekf_horizon = 7\nmekf_relinearize = false\nheartbeat_ms = 7\npoll_ms = 3\n\
+                 cleanup_every_s = 0.30000000000000004\nannounce_frames = false\n\
+                 spin_for_input_ms = 0.123456789\nthreads = 1\nmax_tracks = 999\n\
+                 forget_after_s = 1.1\nmax_forward_jump_s = 0.7\nclock_reset_after = 9\n\
+                 max_speed_mps = 33.3\nmax_abs_coord_m = 12345.678\nmax_size_m = 0.1\n\
+                 max_accel_mps2 = 1e-3\nmax_jump_m = 3.3\nlog = \"hatnd=debug,warn\"\n",
+            )
+            .unwrap(),
+        );
+        // With a model but no adaptation: adapt = false, the filter's settings left out.
+        let c = ServiceConfig::resolve(Settings {
+            model: Some("m".into()),
+            ..Settings::default()
+        })
+        .unwrap();
+        let printed = c.to_toml().unwrap();
+        assert!(printed.contains("adapt = false"), "{printed}");
+        assert!(!printed.contains("mekf_"), "{printed}");
+        round_trips(Settings {
+            model: Some("m".into()),
+            ..Settings::default()
+        });
+    }
+
+    #[test]
+    fn rust_log_wins_over_the_file_and_the_flag_over_both() {
+        let file = Settings::from_toml("log = \"info\"\nthreads = 1\n").unwrap();
+        let log = |cli: Settings, env: Option<&str>| {
+            let env = Settings::from_rust_log(env.map(Into::into)).unwrap();
+            ServiceConfig::resolve(cli.over(env).over(file.clone()))
+                .unwrap()
+                .log
+                .unwrap()
+        };
+        assert_eq!(log(Settings::default(), None), "info");
+        assert_eq!(log(Settings::default(), Some("")), "info");
+        assert_eq!(log(Settings::default(), Some("hatnd=debug")), "hatnd=debug");
+        let cli = Settings {
+            log: Some("warn".into()),
+            ..Settings::default()
+        };
+        assert_eq!(log(cli, Some("debug")), "warn");
+        // Nothing else comes from RUST_LOG.
+        assert_eq!(
+            Settings::from_rust_log(Some("debug".into())).unwrap(),
+            Settings {
+                log: Some("debug".into()),
+                ..Settings::default()
+            }
+        );
+        // Unset everywhere: info.
+        let c = ServiceConfig::resolve(Settings::default()).unwrap();
+        assert_eq!(c.log.as_deref(), Some(DEFAULT_LOG));
+        // A filter that is none is a bad setting, with its name.
+        let e = ServiceConfig::resolve(Settings {
+            log: Some("hatnd=loud".into()),
+            ..Settings::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("log") && !e.contains('\n'), "{e}");
+    }
+
+    #[test]
+    fn a_prefix_too_long_for_iceoryx2_is_a_bad_setting() {
+        let e = ServiceConfig::resolve(Settings {
+            prefix: Some("p".repeat(1000)),
+            ..Settings::default()
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("prefix"), "{e:#}");
     }
 
     #[test]

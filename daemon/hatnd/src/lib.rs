@@ -21,6 +21,7 @@
 pub mod config;
 mod pacing;
 mod ports;
+mod systemd;
 
 use std::hash::{BuildHasher, Hasher};
 use std::sync::Arc;
@@ -35,6 +36,23 @@ use iceoryx2::prelude::*;
 
 pub use config::{ServiceConfig, Settings};
 pub use ports::{Ipc, MAX_CLIENTS, MAX_PERCEPTION_WRITERS};
+
+/// The shared memory hatnd needs is not to be had: another hatnd serves the prefix, a service
+/// is held by another wire layout or left corrupted, or iceoryx2's files are not accessible.
+/// Somewhere in the chain of an error [`run`] returns, it tells these apart from faults of
+/// hatnd itself (the `hatnd` binary exits 69, `EX_UNAVAILABLE`, on it, and 70 on the rest).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Unavailable(pub String);
+
+fn unavailable(line: String) -> anyhow::Error {
+    anyhow::Error::new(Unavailable(line))
+}
+
+/// Whether the shared memory was not to be had ([`Unavailable`]) anywhere in `e`'s chain.
+pub fn is_unavailable(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.is::<Unavailable>())
+}
 
 use hatn_core::engine::{
     ConstantVelocity, Engine, HatnPredictor, PathCv, Predictor, SnapshotRejection,
@@ -160,7 +178,13 @@ pub fn serve<P: Predictor>(
             SignalHandlingMode::Disabled
         })
         .create::<Ipc>()
-        .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node: {e:?}"))?;
+        .map_err(|e| {
+            unavailable(format!(
+                "cannot create the iceoryx2 node (shared memory under iceoryx2's root, \
+                 /tmp/iceoryx2 by default): {}",
+                ports::words(&e)
+            ))
+        })?;
     // A killed hatnd or client leaves its ports in shared memory; remove them before opening.
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups + cleaned.failed_cleanups > 0 {
@@ -172,6 +196,8 @@ pub fn serve<P: Predictor>(
     }
     let prefix = config.prefix.as_str();
     let ports = ports::open(&node, prefix)?;
+    // Read before the first wait: the watchdog's deadline bounds every wait of the loop.
+    let mut systemd = systemd::Systemd::from_env();
     let instance = random_instance();
     // The machine's monotonic clock, which every client reads too (hatn_types::clock).
     let clock_ns = hatn_types::clock::monotonic_ns;
@@ -229,6 +255,8 @@ pub fn serve<P: Predictor>(
     };
     send_heartbeat(&engine, 0, 0);
     let mut next_heartbeat = Instant::now() + heartbeat_every;
+    // Every port is open and the first heartbeat is out: clients can connect.
+    systemd.ready(&format!("serving prefix {prefix}"));
     // When the loop last found the input queue empty: whatever it takes later has waited at
     // most since then (the bound each frame carries as `input_wait_ns`).
     let mut last_empty = Instant::now();
@@ -260,6 +288,9 @@ pub fn serve<P: Predictor>(
             break;
         }
         let mut wait = next_heartbeat.saturating_duration_since(now).min(poll);
+        if let Some(ping) = systemd.next_ping() {
+            wait = wait.min(ping.saturating_duration_since(now));
+        }
         let mut polled_in = false;
         if let Some((from, until)) = pacing.window() {
             if now < from {
@@ -343,6 +374,8 @@ pub fn serve<P: Predictor>(
             next_heartbeat = Instant::now() + heartbeat_every;
         }
         let now = Instant::now();
+        // From the loop itself: a loop that stops turning stops the pings.
+        systemd.ping(now);
         if now >= next_heartbeat {
             send_heartbeat(&engine, last_source_seq, summary.skipped_snapshots);
             next_heartbeat = now + heartbeat_every;
@@ -356,6 +389,7 @@ pub fn serve<P: Predictor>(
             next_cleanup = now + cleanup_every;
         }
     }
+    systemd.stopping();
     let s = engine.stats();
     summary.ticks = s.ticks;
     summary.rejected_snapshots = s.rejected_snapshots;
@@ -480,7 +514,7 @@ fn tick_and_publish<P: Predictor>(
     };
     sample
         .send()
-        .map_err(|e| anyhow::anyhow!("publishing frame {seq} failed: {e:?}"))?;
+        .map_err(|e| anyhow::anyhow!("publishing frame {seq} failed: {}", ports::words(&e)))?;
     let _ = ports
         .frame_events
         .notify_with_custom_event_id(EventId::new(frame_event::PUBLISHED));

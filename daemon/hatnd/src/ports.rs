@@ -2,7 +2,6 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::bail;
 use hatn_types::{Heartbeat, PerceptionSnapshot, PredictionFrame, ServiceNames, service};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -10,7 +9,7 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
-    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
@@ -32,30 +31,82 @@ pub struct Ports {
     pub heartbeat: Publisher<Ipc, Heartbeat, ()>,
 }
 
-fn name(prefix: &str, leaf: &str) -> anyhow::Result<ServiceName> {
+/// The iceoryx2 name of the service `leaf` under `prefix`.
+pub fn name(prefix: &str, leaf: &str) -> anyhow::Result<ServiceName> {
     let full = ServiceNames::new(prefix).full(leaf);
-    ServiceName::new(&full).map_err(|e| anyhow::anyhow!("invalid service name '{full}': {e:?}"))
+    ServiceName::new(&full)
+        .map_err(|e| anyhow::anyhow!("invalid service name '{full}': {}", words(&e)))
 }
 
+/// An iceoryx2 error as words: its innermost variant, `DoesNotExist` as "does not exist".
+/// Their `Display` is their `Debug` with the type's name (`PublishSubscribeOpenOrCreateError::
+/// PublishSubscribeOpenError(DoesNotExist)`), which says nothing to an operator.
+pub fn words(e: &dyn std::fmt::Debug) -> String {
+    let debug = format!("{e:?}");
+    let inner = debug.trim_end_matches(')');
+    let inner = inner.rsplit('(').next().unwrap_or(inner);
+    let inner = inner.rsplit("::").next().unwrap_or(inner);
+    let mut out = String::with_capacity(inner.len() + 8);
+    for (i, c) in inner.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push(' ');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Why a service cannot be opened or created, in one line that says what to do.
 fn explain(prefix: &str, leaf: &str, e: PublishSubscribeOpenOrCreateError) -> anyhow::Error {
-    match e {
-        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-            PublishSubscribeOpenError::IncompatibleTypes,
-        ) => anyhow::anyhow!(
+    use PublishSubscribeOpenError as Open;
+    use PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError as OpenFailed;
+    let line = match e {
+        OpenFailed(Open::IncompatibleTypes) => format!(
             "service '{prefix}/{leaf}' is held by a client or daemon of another wire layout \
              (this hatnd speaks layout v{}); stop it or use another --prefix",
             hatn_types::LAYOUT_VERSION
         ),
-        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-            PublishSubscribeOpenError::HangsInCreation
-            | PublishSubscribeOpenError::ServiceInCorruptedState,
-        ) => anyhow::anyhow!(
+        OpenFailed(Open::HangsInCreation | Open::ServiceInCorruptedState) => format!(
             "service '{prefix}/{leaf}' is half-created or corrupted (a process died while \
              creating it): remove its files under iceoryx2's root (/tmp/iceoryx2 by default) \
              or use another --prefix"
         ),
-        e => anyhow::anyhow!("cannot open or create service '{prefix}/{leaf}': {e:?}"),
-    }
+        OpenFailed(Open::InsufficientPermissions)
+        | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+            PublishSubscribeCreateError::InsufficientPermissions,
+        ) => format!(
+            "no permission to open or create service '{prefix}/{leaf}': it belongs to another \
+             user (iceoryx2 makes its files readable by their owner only); run hatnd as that \
+             user or use another --prefix"
+        ),
+        OpenFailed(Open::VersionMismatch) => format!(
+            "service '{prefix}/{leaf}' was created by another iceoryx2 version: stop its users \
+             or use another --prefix"
+        ),
+        OpenFailed(
+            Open::IncompatibleAttributes
+            | Open::IncompatibleOverflowBehavior
+            | Open::DoesNotSupportRequestedMinBufferSize
+            | Open::DoesNotSupportRequestedMinHistorySize
+            | Open::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | Open::DoesNotSupportRequestedAmountOfPublishers
+            | Open::DoesNotSupportRequestedAmountOfSubscribers
+            | Open::DoesNotSupportRequestedAmountOfNodes,
+        ) => format!(
+            "service '{prefix}/{leaf}' exists with other limits than this hatnd's (created by \
+             another version of hatnd or a client: {}); stop its users or use another --prefix",
+            words(&e)
+        ),
+        e => format!(
+            "cannot open or create service '{prefix}/{leaf}': {}",
+            words(&e)
+        ),
+    };
+    crate::unavailable(line)
 }
 
 /// Retries a port creation once after cleaning dead nodes: a crashed process's ports count
@@ -77,7 +128,11 @@ fn with_cleanup<T, E: std::fmt::Debug>(
             }
         }
     }
-    bail!("cannot create {what}: {last:?}")
+    Err(crate::unavailable(format!(
+        "cannot create {what}: {}",
+        last.as_ref()
+            .map_or_else(|| "no attempt".to_owned(), |e| words(e))
+    )))
 }
 
 /// Runs `open_or_create` until it succeeds, for up to [`RACE_WINDOW`]: two processes opening
@@ -167,7 +222,12 @@ fn event(
         },
         |_| false,
     )
-    .map_err(|e| anyhow::anyhow!("cannot open or create event '{prefix}/{leaf}': {e:?}"))
+    .map_err(|e| {
+        crate::unavailable(format!(
+            "cannot open or create event service '{prefix}/{leaf}': {}",
+            words(&e)
+        ))
+    })
 }
 
 /// Creates (or, when clients kept them alive across a restart, opens) the services and the
@@ -248,8 +308,40 @@ fn lock_heartbeat(
                 node.try_cleanup_dead_nodes();
                 std::thread::sleep(Duration::from_millis(20));
             }
-            Err(e) => bail!("cannot create the heartbeat publisher of '{prefix}': {e:?}"),
+            Err(e) => {
+                return Err(crate::unavailable(format!(
+                    "cannot create the heartbeat publisher of '{prefix}': {}",
+                    words(&e)
+                )));
+            }
         }
     }
-    bail!("another hatnd is already serving prefix '{prefix}' (stop it or use another --prefix)")
+    Err(crate::unavailable(format!(
+        "another hatnd is already serving prefix '{prefix}' (stop it or use another --prefix)"
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iceoryx2_errors_read_as_words() {
+        let e = PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::DoesNotExist,
+        );
+        assert_eq!(words(&e), "does not exist");
+        assert_eq!(
+            words(&PublishSubscribeCreateError::InsufficientPermissions),
+            "insufficient permissions"
+        );
+        // Some print their type's name before the variant.
+        struct Named;
+        impl std::fmt::Debug for Named {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("NodeCreationFailure::InternalError")
+            }
+        }
+        assert_eq!(words(&Named), "internal error");
+    }
 }
