@@ -2,11 +2,10 @@
 //!
 //! In iceoryx2 0.10, `Listener::timed_wait` ends in a socket receive whose `SO_RCVTIMEO` is the
 //! timeout truncated to whole microseconds; under 1 µs that is zero, which the kernel reads as
-//! "wait forever". And above it, the kernel rounds a socket time-out up to its tick and beyond:
-//! 1–50 ms waits ended 3–10 ms late at HZ = 250 (measured), so a planner's `wait_next(timeout)`
-//! came back 4–13 ms after its time-out. Every wait in hatn goes through [`wait_events`]
+//! "wait forever". And above it, the kernel rounds a socket time-out up to its tick and beyond,
+//! so a planner's `wait_next(timeout)` would come back milliseconds after its time-out. Every wait in hatn goes through [`wait_events`]
 //! instead: it polls the listener's descriptor with a high-resolution time-out (`ppoll`, late by
-//! the timer slack and the wake-up only: about 0.2 ms on that VM) and never blocks on a time-out
+//! the timer slack and the wake-up only) and never blocks on a time-out
 //! under a microsecond.
 
 use std::time::Duration;

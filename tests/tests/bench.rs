@@ -1,5 +1,5 @@
 //! `hatn bench --json`: the whole report with the built-in model and online adaptation (the
-//! full pipeline) on two small vehicle counts: every figure the README's table quotes is
+//! full pipeline) on two small vehicle counts: every figure docs/performance.md quotes is
 //! there and sane, and the latency picture is written. Behaviour only, never timings.
 
 #![allow(clippy::unwrap_used)]

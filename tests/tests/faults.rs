@@ -224,7 +224,8 @@ fn two_daemons_started_at_the_same_moment_one_serves() {
             .read_to_string(&mut err)
             .unwrap();
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
-        assert_eq!(status.code(), Some(2), "round {round}: {err}");
+        // EX_UNAVAILABLE (sysexits): another hatnd serves the prefix.
+        assert_eq!(status.code(), Some(69), "round {round}: {err}");
         assert_eq!(lines.len(), 1, "round {round}: {err}");
         assert!(lines[0].contains("already serving"), "round {round}: {err}");
         let mut c = connect(&prefix);
@@ -294,7 +295,7 @@ fn a_corrupted_service_is_reported_as_that() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(out.status.code(), Some(69), "{err}");
     assert!(err.contains("half-created or corrupted"), "{err}");
     let _ = std::fs::remove_file(&file);
 }

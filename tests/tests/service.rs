@@ -606,14 +606,15 @@ fn a_client_of_another_layout_is_refused_with_one_clear_line() {
     hatn_client::probe_predictions_as::<PredictionFrame>(&client_config(&prefix)).unwrap();
 }
 
-/// Runs hatnd expecting it to refuse; returns its stderr.
-fn refused(args: &[&str]) -> String {
+/// Runs hatnd expecting it to refuse with exit status `code` (sysexits: 78 a bad
+/// configuration, 69 a service unavailable); returns its stderr.
+fn refused(args: &[&str], code: i32) -> String {
     let out = Command::new(hatnd_path())
         .args(args)
         .stdin(Stdio::null())
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{args:?}");
+    assert_eq!(out.status.code(), Some(code), "{args:?}");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
@@ -670,7 +671,7 @@ fn refuses_to_start_with_one_clear_line() {
             args.extend(["--prefix".to_owned(), p.clone()]);
         }
         let argv: Vec<&str> = args.iter().map(String::as_str).collect();
-        let err = refused(&argv);
+        let err = refused(&argv, 78);
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
         assert_eq!(lines.len(), 1, "{argv:?}: {err}");
         assert!(lines[0].starts_with("hatnd: error: "), "{argv:?}: {err}");
@@ -684,7 +685,7 @@ fn a_second_daemon_on_the_same_prefix_is_refused() {
     let prefix = unique_prefix("twice");
     let mut first = Daemon::start(&prefix);
     let _c = connect(&prefix);
-    let err = refused(&["--prefix", &prefix, "--log", "warn"]);
+    let err = refused(&["--prefix", &prefix, "--log", "warn"], 69);
     assert!(err.contains("already serving"), "{err}");
     assert!(first.alive());
     // A client still gets fresh frames from the first.

@@ -417,8 +417,8 @@ def _open_ports(node, prefix: str) -> Optional[_Ports]:
     try:
         listener = events.listener_builder().create()
         # wait_next waits through a WaitSet with the listener attached, not with the listener's
-        # own timed_wait: that ends on a socket time-out the kernel rounds to its tick, 2-11 ms
-        # late at HZ = 250. Signal handling off: a library must not take the application's
+        # own timed_wait: that ends on a socket time-out the kernel rounds up to its tick,
+        # milliseconds late. Signal handling off: a library must not take the application's
         # SIGINT/SIGTERM (a Ctrl-C stays Python's KeyboardInterrupt).
         waitset = (
             iox2.WaitSetBuilder.new()

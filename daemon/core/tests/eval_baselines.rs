@@ -361,8 +361,7 @@ fn ridge_path_learns_where_traffic_halts_and_ignores_maps_without_full_stops() {
         }
         sum / rows.len() as f64
     };
-    // The history shows braking once it has begun; the line says when it will (here 0.315
-    // against 0.347 m over every window, standing ones included).
+    // The history shows braking once it has begun; the line says when it will.
     let (ade_with, ade_without) = (ade(with, &map), ade(without, &map));
     assert!(
         ade_with < 0.95 * ade_without,

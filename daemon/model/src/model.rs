@@ -51,6 +51,9 @@ pub struct Hatn {
     pub config: HatnConfig,
     pub sgn: Sgn,
     pub edn: Edn,
+    /// The linear fallback (`EdnConfig::linear`): weight `[T_H * EDN_IN, 2 T_F]` and bias,
+    /// fitted after training ([`crate::train::fit_linear`]); served, not run by burn.
+    pub linear: Option<(Vec<f32>, Vec<f32>)>,
     pub device: Device,
 }
 
@@ -162,10 +165,16 @@ impl Hatn {
     pub fn new(config: HatnConfig, device: Device) -> Self {
         let sgn = Sgn::new(&config.sgn, &device);
         let edn = Edn::new(&config.edn, &device);
+        // A fresh fallback is the zero map: the current increment held (training fits it).
+        let linear = config
+            .edn
+            .linear
+            .then(|| (vec![0.0; T_H * EDN_IN * 2 * T_F], vec![0.0; 2 * T_F]));
         Self {
             config,
             sgn,
             edn,
+            linear,
             device,
         }
     }
@@ -189,6 +198,12 @@ impl Hatn {
         let mut w = WeightFile::default();
         self.sgn.export(&mut w)?;
         self.edn.export(&mut w)?;
+        if self.config.edn.linear {
+            let Some((weight, bias)) = &self.linear else {
+                anyhow::bail!("edn.linear is set but no linear fallback was fitted");
+            };
+            insert_linear(&mut w, weight.clone(), bias.clone());
+        }
         Ok(w)
     }
 
@@ -205,12 +220,51 @@ impl Hatn {
         let edn = fresh.edn.try_load_file(&edn_path).map_err(|e| {
             anyhow::anyhow!("{} does not match {CONFIG_FILE}: {e:?}", edn_path.display())
         })?;
+        // The linear fallback is not a burn module: it is read back from the served weights.
+        let linear = if config.edn.linear {
+            let path = dir.join(WEIGHTS_FILE);
+            let mut w = WeightFile::load(&path)?;
+            let shape = [T_H * EDN_IN, 2 * T_F];
+            let weight = w
+                .take("edn.linear.weight", &shape)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let bias = w
+                .take("edn.linear.bias", &shape[1..])
+                .with_context(|| format!("reading {}", path.display()))?;
+            Some((weight, bias))
+        } else {
+            None
+        };
         Ok(Self {
             config,
             sgn,
             edn,
+            linear,
             device,
         })
+    }
+
+    /// Moves the EDN's increments `inc` of `history` toward the linear fallback's as served
+    /// (`EdnConfig::linear_blend`; nothing without a fallback).
+    fn blend_linear(&self, history: &[f32], inc: &mut [f32]) {
+        let Some((weight, bias)) = &self.linear else {
+            return;
+        };
+        let blend = self.config.edn.linear_blend as f32;
+        if blend == 0.0 {
+            return;
+        }
+        let q = 2 * T_F;
+        let last = (T_H - 1) * EDN_IN;
+        for (k, v) in inc.iter_mut().enumerate().take(q) {
+            let lin: f32 = bias[k]
+                + history
+                    .iter()
+                    .enumerate()
+                    .map(|(i, h)| h * weight[i * q + k])
+                    .sum::<f32>();
+            *v += blend * (history[last + k % 2] + lin - *v);
+        }
     }
 
     /// The SGN on rows `idx`, with the number of nodes of its outputs.
@@ -239,7 +293,11 @@ impl Hatn {
                 .into_data()
                 .try_to_vec::<f32>()
                 .map_err(|e| anyhow::anyhow!("reading a tensor: {e:?}"))?;
-            let y = to_vec3(inc)?;
+            let mut y = to_vec3(inc)?;
+            for (r, &i) in chunk.iter().enumerate() {
+                let history = &d.edn[i * Dataset::EDN_ROW..][..T_H * EDN_IN];
+                self.blend_linear(history, &mut y[r * T_F * 2..(r + 1) * T_F * 2]);
+            }
             for (r, _) in chunk.iter().enumerate() {
                 let mut ins = vec![0.0f32; MAX_NODES];
                 ins[..nodes].copy_from_slice(&p[r * nodes..(r + 1) * nodes]);
@@ -261,4 +319,10 @@ impl Hatn {
         }
         Ok(out)
     }
+}
+
+/// Puts the linear fallback's tensors into `w`, replacing any there.
+pub fn insert_linear(w: &mut WeightFile, weight: Vec<f32>, bias: Vec<f32>) {
+    w.insert("edn.linear.weight", vec![T_H * EDN_IN, 2 * T_F], weight);
+    w.insert("edn.linear.bias", vec![2 * T_F], bias);
 }

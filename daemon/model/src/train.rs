@@ -309,6 +309,13 @@ pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     fit_skip_on(d, None)
 }
 
+/// The linear fallback (`EdnConfig::linear`) fitted on the training rows: the same least
+/// squares as a skip path fitted before training, alone, so it predicts the increments by
+/// itself.
+pub fn fit_linear(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    fit_skip_on(d, None).context("fitting the linear fallback")
+}
+
 /// A skip path fitted after training: its weight `[T_H * EDN_IN, 2 T_F]` and bias, and with
 /// `EdnConfig::skip_gain` the gains `[2 T_F]` on the decoder's changes.
 pub type FittedSkip = (Vec<f32>, Vec<f32>, Option<Vec<f32>>);
@@ -592,10 +599,16 @@ pub fn train_from(
         log(&line)?;
     }
 
+    let linear = if config.edn.linear {
+        Some(fit_linear(train)?)
+    } else {
+        None
+    };
     Ok(Hatn {
         config: config.clone(),
         sgn: sgn_valid,
         edn: edn_best,
+        linear,
         device: inner,
     })
 }

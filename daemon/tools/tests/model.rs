@@ -10,7 +10,9 @@ use hatn_model::burn::optim::AdamConfig;
 use hatn_model::config::IntentionSignal;
 use hatn_model::dataset::Sample;
 use hatn_model::features::{edn_input, sgn_input};
-use hatn_model::train::{EpochLog, Quiet, edn_step, fit_skip, sgn_step, train, train_from};
+use hatn_model::train::{
+    EpochLog, Quiet, edn_step, fit_linear, fit_skip, sgn_step, train, train_from,
+};
 use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
 
 /// burn's device seed is one generator per device for the whole process, so tests that
@@ -166,6 +168,26 @@ fn the_skip_path_is_fitted_once_and_kept() {
     let shape = [n, 2 * hatn_types::T_F];
     assert_eq!(file.take("edn.skip.weight", &shape).expect("a skip"), w);
     assert_eq!(file.take("edn.skip.bias", &shape[1..]).expect("a bias"), b);
+}
+
+/// The linear fallback is the least-squares fit of the training rows alone, written to the
+/// served weights and read back from them.
+#[test]
+fn the_linear_fallback_is_fitted_on_the_training_rows_and_saved() {
+    let _turn = DEVICE_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (map, rec) = scene(6, 60.0);
+    let d = dataset(&map, &rec, 10);
+    assert!(d.n > 0);
+    let fitted = fit_linear(&d).expect("fitting");
+    assert!(fitted.0.iter().any(|&v| v != 0.0));
+    let model = tiny_trained(&d, 13);
+    assert!(model.config.edn.linear && model.config.edn.linear_blend > 0.0);
+    assert_eq!(model.linear.as_ref(), Some(&fitted));
+    let dir = tempfile::tempdir().expect("tempdir");
+    model.save(dir.path()).expect("saving");
+    let back = Hatn::load(dir.path(), CpuBackend::Flex.device()).expect("loading");
+    assert_eq!(back.linear, model.linear);
+    hatn_core::learned::LearnedModel::load(dir.path()).expect("the served copy loads");
 }
 
 /// `edn.skip_after` (with `skip_gain`): the EDN trains exactly as without a skip path, which

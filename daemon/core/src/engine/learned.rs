@@ -50,7 +50,7 @@ use crate::learned::features::{EDN_IN, sgn_input_into};
 use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
 use crate::learned::net::{DecodeRow, Scratch, SgnOutput, Work, ns_since};
 use crate::map::Map;
-use crate::scene::routes::{TrackPath, infer_path_at, project_onto};
+use crate::scene::routes::{RouteTrail, TrackPath, infer_path_at_with, project_onto};
 use crate::scene::{Routing, SceneBuffers, SceneConfig, SemanticGraph, build_scene_with};
 
 /// Nanoseconds per frame of the online recording (the 10 Hz perception cycle).
@@ -66,8 +66,10 @@ pub struct HatnPredictor {
     rec: Recording,
     /// ...the track of each agent (index into `TickView::agents`)...
     track_of: Vec<usize>,
-    /// ...and every track's inferred route now, which each vehicle's scene starts from.
+    /// ...every track's inferred route now, which each vehicle's scene starts from...
     routes: Vec<Option<TrackPath>>,
+    /// ...and where each track has driven (its history's trail).
+    trails: Vec<RouteTrail>,
     /// Tracks of agents gone since, kept for their points' buffers.
     spare_tracks: Vec<Track>,
     /// This tick's agents in track id order.
@@ -169,6 +171,7 @@ impl HatnPredictor {
             order: Vec::with_capacity(MAX_AGENTS),
             track_of: vec![0; MAX_AGENTS],
             routes: Vec::with_capacity(MAX_AGENTS),
+            trails: Vec::with_capacity(MAX_AGENTS),
             base_layer: model.edn.output_parameters(),
             adapt: None,
             route_parts: std::array::from_fn(|_| {
@@ -291,7 +294,8 @@ impl HatnPredictor {
             scratch.size_for(&self.model, map);
         }
         let t_scene = Instant::now();
-        let mut routing = Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes);
+        let mut routing =
+            Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes, &self.trails);
         let w = Window {
             track: ti,
             current: n - 1,
@@ -362,8 +366,10 @@ impl Predictor for HatnPredictor {
         }
         self.track_of
             .resize(view.agents.len().max(self.track_of.len()), 0);
+        self.trails.clear();
         for (ti, &a) in order.iter().enumerate() {
             fill_online_track(view.track(a), view.stamp_ns, &mut tracks[ti]);
+            self.trails.push(*view.track(a).history.trail());
             self.track_of[a] = ti;
         }
         let w = &mut self.prepare_work;
@@ -397,7 +403,8 @@ impl Predictor for HatnPredictor {
             let tracks = &self.rec.tracks;
             for t in (part..tracks.len()).step_by(parts.max(1)) {
                 let track = &tracks[t];
-                let route = infer_path_at(map, track, NOW_FRAME).map(|path| {
+                let trail = self.trails.get(t).copied().unwrap_or_default();
+                let route = infer_path_at_with(map, track, NOW_FRAME, &trail).map(|path| {
                     let mut frenet = spare
                         .pop()
                         .unwrap_or_else(|| Arc::new(Vec::with_capacity(HISTORY_CAP)));

@@ -82,7 +82,13 @@ impl PathCv {
         }
         p.speed = vel.length();
         p.now = Some(Motion { pos: now.pos, vel });
-        p.plan = plan(map, &obs[..n], p.speed, &mut RouteInference::default());
+        p.plan = plan(
+            map,
+            &obs[..n],
+            track.history.trail(),
+            p.speed,
+            &mut RouteInference::default(),
+        );
         if p.plan.n == 0 {
             p.fallback_status = status::OFF_MAP;
         }

@@ -12,7 +12,7 @@ use hatn_types::{DT_S_F64, MAX_MODES, T_F};
 use crate::Trajectory;
 use crate::frenet::{Frenet, Polyline};
 use crate::map::Map;
-use crate::scene::routes::{RouteCandidate, RouteInference, RouteObs, route_modes};
+use crate::scene::routes::{RouteCandidate, RouteInference, RouteObs, RouteTrail, route_modes};
 
 /// What happens to the lateral offset from the centreline over the horizon.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,8 +23,7 @@ pub enum Lateral {
     Decay { tau_s: f64 },
 }
 
-/// Measured on MA 012-015 and SR 000-004 (see the engine report): holding the offset beats
-/// decaying it.
+/// Holding the offset beats decaying it on real traffic (docs/results.md).
 pub const DEFAULT_LATERAL: Lateral = Lateral::Hold;
 
 impl Lateral {
@@ -66,11 +65,17 @@ impl PathPlan {
     }
 }
 
-/// Infers the routes of a vehicle from `hist` (newest last) moving at `speed` and merges them
-/// into modes. Allocates nothing (`scratch` is reused).
-pub fn plan(map: &Map, hist: &[RouteObs], speed: f64, scratch: &mut RouteInference) -> PathPlan {
+/// Infers the routes of a vehicle from `hist` (newest last) and its `trail`, moving at `speed`,
+/// and merges them into modes. Allocates nothing (`scratch` is reused).
+pub fn plan(
+    map: &Map,
+    hist: &[RouteObs],
+    trail: &RouteTrail,
+    speed: f64,
+    scratch: &mut RouteInference,
+) -> PathPlan {
     let mut out = PathPlan::default();
-    let ranked = scratch.infer(map, hist);
+    let ranked = scratch.infer(map, hist, trail);
     out.n = route_modes(map, ranked, horizon_m(speed), &mut out.modes);
     out
 }
@@ -79,8 +84,7 @@ pub fn plan(map: &Map, hist: &[RouteObs], speed: f64, scratch: &mut RouteInferen
 /// A car's heading differs from its path's by a few degrees, so following the path from the
 /// first step doubles the 0.3 s error on real traffic; blending constant velocity into the path
 /// keeps CV's short-term accuracy and the path's long-term shape. Chosen on the MA training
-/// recordings 000-011 (ADE 3 s: 1.591 m at 1 s, 1.573 at 2 s, 1.569 at 3 s; CV 1.597), then
-/// checked on MA 012-015 (1.544 vs CV 1.550) and zero-shot on SR (0.713 vs 0.807).
+/// recordings (CHANGELOG.md has the sweep).
 pub const CV_BLEND_TAU_S: f64 = 2.0;
 
 /// Where the vehicle is and how it moves now, for the hand-over from CV to the path.
@@ -125,11 +129,12 @@ pub fn follow_path(
 pub fn primary_trajectory(
     map: &Map,
     hist: &[RouteObs],
+    trail: &RouteTrail,
     now: Motion,
     lateral: Lateral,
     scratch: &mut RouteInference,
 ) -> Option<Trajectory> {
-    let p = plan(map, hist, now.vel.length(), scratch);
+    let p = plan(map, hist, trail, now.vel.length(), scratch);
     let m = p.modes().first()?;
     let mut out = [DVec2::ZERO; T_F];
     follow_path(&map.path(m.path).line, m.at, now, lateral, &mut out);

@@ -5,8 +5,11 @@ use std::collections::HashMap;
 use glam::DVec2;
 use hatn_types::AgentKind;
 
-/// Past states kept per track: enough for `T_H` steps of model input plus online adaptation.
-pub const HISTORY_CAP: usize = 32;
+use crate::scene::routes::{PROJECTION_HISTORY, RouteTrail};
+
+/// Past states kept per track: enough for `T_H` steps of model input plus online adaptation,
+/// and what offline evaluation projects a route from ([`PROJECTION_HISTORY`]).
+pub const HISTORY_CAP: usize = PROJECTION_HISTORY;
 
 /// One past observation, map frame, f64.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -17,13 +20,15 @@ pub struct HistoryPoint {
     pub yaw: f64,
 }
 
-/// A fixed-capacity ring of the newest [`HISTORY_CAP`] points.
+/// A fixed-capacity ring of the newest [`HISTORY_CAP`] points, and the trail of every point
+/// since the track (re)started, for route inference.
 #[derive(Debug, Clone)]
 pub struct History {
     points: [HistoryPoint; HISTORY_CAP],
     /// Index of the newest point.
     head: usize,
     len: usize,
+    trail: RouteTrail,
 }
 
 impl Default for History {
@@ -32,6 +37,7 @@ impl Default for History {
             points: [HistoryPoint::default(); HISTORY_CAP],
             head: HISTORY_CAP - 1,
             len: 0,
+            trail: RouteTrail::default(),
         }
     }
 }
@@ -41,10 +47,17 @@ impl History {
         self.head = (self.head + 1) % HISTORY_CAP;
         self.points[self.head] = p;
         self.len = (self.len + 1).min(HISTORY_CAP);
+        self.trail.push(p.pos);
     }
 
     pub fn clear(&mut self) {
         self.len = 0;
+        self.trail.clear();
+    }
+
+    /// Where the track has driven since it (re)started.
+    pub fn trail(&self) -> &RouteTrail {
+        &self.trail
     }
 
     pub fn len(&self) -> usize {

@@ -20,11 +20,11 @@ use crate::baselines::{
     fsm, idm,
 };
 use crate::data::{Window, windows};
-use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
+use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, follow_path, plan};
 use crate::frenet::Frenet;
-use crate::map::PathId;
+use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
-use crate::scene::routes::{RouteInference, observations};
+use crate::scene::routes::{RouteInference, RouteTrail, observations, same_route_ahead};
 use crate::scene::{EgoScene, RouteMode, Routing, SceneConfig, SemanticGraph, build_scene};
 
 pub use fit::{PathRow, assign_recording, fit_ridge, fit_ridge_path};
@@ -183,6 +183,75 @@ pub struct LearnedOutput {
     pub goal_m: f64,
     /// The other served modes (scored with `trajectory` as `hatn_min3`).
     pub alternatives: Vec<Trajectory>,
+    /// Every served mode's route and probability, mode 0 first.
+    pub routes: Vec<(PathId, f64)>,
+}
+
+/// Final error over which a prediction misses, metres (the usual 2 m of miss rates).
+pub const MISS_M: f64 = 2.0;
+/// Floor of the driven route's probability in its negative log-likelihood, so a route no mode
+/// follows costs a finite `-ln(1e-3)` = 6.9.
+pub const ROUTE_PROBABILITY_FLOOR: f64 = 1e-3;
+
+/// Route inference against the driven route: over samples scored with a route from the past,
+/// whether the path mode 0 follows, any of the first three inferred routes, or any served mode
+/// runs where the car really drove over its next 3 s ([`same_route_ahead`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RouteStats {
+    pub samples: usize,
+    pub top1: usize,
+    pub top3: usize,
+    /// The learned model's served modes (route inference's when no model ran).
+    pub in_served_modes: usize,
+}
+
+impl RouteStats {
+    fn rate(&self, n: usize) -> Option<f64> {
+        (self.samples > 0).then(|| n as f64 / self.samples as f64)
+    }
+    pub fn top1_accuracy(&self) -> Option<f64> {
+        self.rate(self.top1)
+    }
+    pub fn top3_accuracy(&self) -> Option<f64> {
+        self.rate(self.top3)
+    }
+    pub fn in_served_modes_rate(&self) -> Option<f64> {
+        self.rate(self.in_served_modes)
+    }
+}
+
+/// What a planner reads from the learned model's modes, over the samples it served: the best
+/// mode's errors, how often mode 0 and the best mode end more than [`MISS_M`] off, and the
+/// negative log-likelihood of the driven route under the modes' probabilities.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModeStats {
+    pub samples: usize,
+    pub min_ade_sum: f64,
+    pub min_fde_sum: f64,
+    pub misses_mode0: usize,
+    pub misses_best: usize,
+    pub route_nll_sum: f64,
+}
+
+impl ModeStats {
+    fn mean(&self, x: f64) -> Option<f64> {
+        (self.samples > 0).then(|| x / self.samples as f64)
+    }
+    pub fn min_ade(&self) -> Option<f64> {
+        self.mean(self.min_ade_sum)
+    }
+    pub fn min_fde(&self) -> Option<f64> {
+        self.mean(self.min_fde_sum)
+    }
+    pub fn miss_rate_mode0(&self) -> Option<f64> {
+        self.mean(self.misses_mode0 as f64)
+    }
+    pub fn miss_rate_best(&self) -> Option<f64> {
+        self.mean(self.misses_best as f64)
+    }
+    pub fn route_nll(&self) -> Option<f64> {
+        self.mean(self.route_nll_sum)
+    }
 }
 
 /// Intention scores of the learned predictor: insertion accuracy over graphs with a label, also
@@ -221,8 +290,11 @@ pub struct EvalAccumulator {
     pub skipped_unassigned: usize,
     /// Inferred routes only: samples whose ego got no route (map methods used CV) ...
     pub route_fallbacks: usize,
-    /// ... and samples whose inferred path differs from the assigned one.
+    /// ... and samples whose inferred path runs elsewhere than the assigned one over the next
+    /// 3 s ([`same_route_ahead`]).
     pub route_mismatches: usize,
+    pub routes: RouteStats,
+    pub modes: ModeStats,
     /// Samples where `path_cv` found no path from the past (in either route mode) and used CV.
     pub path_cv_fallbacks: usize,
     pub graphs: GraphStats,
@@ -251,6 +323,8 @@ impl EvalAccumulator {
             skipped_unassigned: 0,
             route_fallbacks: 0,
             route_mismatches: 0,
+            routes: RouteStats::default(),
+            modes: ModeStats::default(),
             path_cv_fallbacks: 0,
             graphs: GraphStats::default(),
             errors,
@@ -283,8 +357,34 @@ pub fn evaluate_recording(
     let _ = evaluate_recording_with(routing, assigned, ridge, None, cfg, acc);
 }
 
+/// The driven route of a sample: the assigned path, where the car is on it now, and how far it
+/// drives along it over the next 3 s.
+#[derive(Debug, Clone, Copy)]
+struct Driven {
+    path: PathId,
+    s: f64,
+    ahead_m: f64,
+}
+
+impl Driven {
+    fn of(path: PathId, frenet: &[Frenet], w: Window) -> Option<Self> {
+        let now = frenet.get(w.current)?;
+        let end = frenet.get(w.current + T_F)?;
+        Some(Self {
+            path,
+            s: now.s,
+            ahead_m: (end.s - now.s).max(0.0),
+        })
+    }
+
+    fn followed_by(&self, map: &Map, path: PathId) -> bool {
+        same_route_ahead(map, self.path, self.s, path, self.ahead_m)
+    }
+}
+
 /// A sample queued for the learned predictor, scored when its batch comes back.
 struct Pending {
+    driven: Option<Driven>,
     truth: Trajectory,
     label: Option<usize>,
     has_choice: bool,
@@ -308,7 +408,8 @@ pub fn evaluate_recording_with(
     let mut route_scratch = RouteInference::default();
     let ridge_path = ridge.map(RidgeModels::ridge_path);
     for w in windows(rec, cfg.stride) {
-        let Some((oracle_path, _)) = assigned.get(w.track).and_then(|a| a.as_ref()) else {
+        let Some((oracle_path, oracle_frenet)) = assigned.get(w.track).and_then(|a| a.as_ref())
+        else {
             acc.skipped_unassigned += 1;
             continue;
         };
@@ -316,20 +417,27 @@ pub fn evaluate_recording_with(
         let truth = future(track, w);
         let Some(truth) = truth else { continue };
         acc.samples += 1;
+        let driven = Driven::of(*oracle_path, oracle_frenet, w);
         let cv = constant_velocity_observed(track, w.current);
         acc.add(Method::Cv, &cv, &truth);
         // The daemon's map-based predictor: routes inferred from this window's past whatever
         // the route mode, primary mode scored, CV where no path fits (as hatnd serves it).
-        let path_cv = primary_trajectory(
+        let now = Motion {
+            pos: track.points[w.current].pos,
+            vel: velocity(track, w.current),
+        };
+        let plan = plan(
             map,
             &observations(track, w.current),
-            Motion {
-                pos: track.points[w.current].pos,
-                vel: velocity(track, w.current),
-            },
-            DEFAULT_LATERAL,
+            &RouteTrail::of_track(track, w.current),
+            now.vel.length(),
             &mut route_scratch,
         );
+        let path_cv = plan.modes().first().map(|m| {
+            let mut out = [DVec2::ZERO; T_F];
+            follow_path(&map.path(m.path).line, m.at, now, DEFAULT_LATERAL, &mut out);
+            out
+        });
         if path_cv.is_none() {
             acc.path_cv_fallbacks += 1;
         }
@@ -356,8 +464,20 @@ pub fn evaluate_recording_with(
             }
             continue;
         };
-        if scene.route.path != *oracle_path {
-            acc.route_mismatches += 1;
+        if let Some(d) = driven {
+            let followed = |p: PathId| d.followed_by(map, p);
+            if !followed(scene.route.path) {
+                acc.route_mismatches += 1;
+            }
+            // Route inference's own ranking, whatever route the scene was built on.
+            let r = &mut acc.routes;
+            r.samples += 1;
+            r.top1 += usize::from(plan.modes().first().is_some_and(|m| followed(m.path)));
+            let top3 = plan.modes().iter().take(3).any(|m| followed(m.path));
+            r.top3 += usize::from(top3);
+            if learned.is_none() {
+                r.in_served_modes += usize::from(plan.modes().iter().any(|m| followed(m.path)));
+            }
         }
         let graph = SemanticGraph::from_scene(&scene, routing);
         acc.graphs.add(&graph);
@@ -380,6 +500,7 @@ pub fn evaluate_recording_with(
         if let Some(model) = learned.as_deref_mut() {
             if model.push(routing, &scene, &graph) {
                 pending.push(Pending {
+                    driven,
                     truth,
                     label: graph.label.map(|l| l.node),
                     has_choice: graph
@@ -393,6 +514,10 @@ pub fn evaluate_recording_with(
                 acc.add(Method::Hatn, &served_fallback, &truth);
                 acc.add(Method::HatnMin3, &served_fallback, &truth);
                 acc.intention.fallbacks += 1;
+                if let Some(d) = driven {
+                    let served = plan.modes().iter().any(|m| d.followed_by(map, m.path));
+                    acc.routes.in_served_modes += usize::from(served);
+                }
             }
         }
     }
@@ -411,6 +536,27 @@ pub fn evaluate_recording_with(
                 .min_by(|a, b| ade(a, &p.truth).total_cmp(&ade(b, &p.truth)))
                 .unwrap_or(&o.trajectory);
             acc.add(Method::HatnMin3, best, &p.truth);
+            let fde = |t: &Trajectory| (t[T_F - 1] - p.truth[T_F - 1]).length();
+            let all = || std::iter::once(&o.trajectory).chain(&o.alternatives);
+            let m = &mut acc.modes;
+            m.samples += 1;
+            m.min_ade_sum += all()
+                .map(|t| ade(t, &p.truth))
+                .fold(f64::INFINITY, f64::min);
+            let min_fde = all().map(fde).fold(f64::INFINITY, f64::min);
+            m.min_fde_sum += min_fde;
+            m.misses_mode0 += usize::from(fde(&o.trajectory) > MISS_M);
+            m.misses_best += usize::from(min_fde > MISS_M);
+            if let Some(d) = p.driven {
+                let on_driven: f64 = o
+                    .routes
+                    .iter()
+                    .filter(|(path, _)| d.followed_by(map, *path))
+                    .map(|(_, prob)| prob)
+                    .sum();
+                m.route_nll_sum -= on_driven.max(ROUTE_PROBABILITY_FLOOR).ln();
+                acc.routes.in_served_modes += usize::from(on_driven > 0.0);
+            }
             let st = &mut acc.intention;
             if let Some(l) = p.label {
                 st.labelled += 1;

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use serde_json::{Value, json};
 
 use super::metrics::ErrorSummary;
-use super::{EvalAccumulator, GraphStats, Method};
+use super::{EvalAccumulator, GraphStats, Method, ModeStats, RouteStats};
 use crate::baselines::RidgeModels;
 use crate::scene::RouteMode;
 
@@ -20,6 +20,9 @@ pub struct EvalReport {
     pub skipped_unassigned: usize,
     pub route_fallbacks: usize,
     pub route_mismatches: usize,
+    pub routes: RouteStats,
+    /// The learned model's modes (empty without a model).
+    pub modes: ModeStats,
     pub path_cv_fallbacks: usize,
     pub graphs: GraphStats,
     /// Per method of [`Method::ALL`]; `None` where not run.
@@ -86,6 +89,8 @@ impl EvalReport {
             skipped_unassigned: acc.skipped_unassigned,
             route_fallbacks: acc.route_fallbacks,
             route_mismatches: acc.route_mismatches,
+            routes: acc.routes,
+            modes: acc.modes,
             path_cv_fallbacks: acc.path_cv_fallbacks,
             graphs: acc.graphs.clone(),
             methods: acc
@@ -141,7 +146,7 @@ impl EvalReport {
         if self.route == RouteMode::Inferred {
             let _ = writeln!(
                 out,
-                "inferred routes: {} samples without a route (map methods fell back to CV), {} with a path other than the assigned one",
+                "inferred routes: {} samples without a route (map methods fell back to CV), {} on a route other than the driven one over the next 3 s",
                 self.route_fallbacks, self.route_mismatches
             );
         }
@@ -150,6 +155,32 @@ impl EvalReport {
             "path_cv: routes inferred from the past in both modes; {} samples without a path (CV)",
             self.path_cv_fallbacks
         );
+        let pct =
+            |v: Option<f64>| v.map_or_else(|| "n/a".to_owned(), |x| format!("{:.1} %", 100.0 * x));
+        let r = &self.routes;
+        let _ = writeln!(
+            out,
+            "route inference against the driven route over the next 3 s ({} samples): top-1 {}, top-3 {}, among the served modes {}",
+            r.samples,
+            pct(r.top1_accuracy()),
+            pct(r.top3_accuracy()),
+            pct(r.in_served_modes_rate())
+        );
+        let m = &self.modes;
+        if m.samples > 0 {
+            let num = |v: Option<f64>| v.map_or_else(|| "n/a".to_owned(), |x| format!("{x:.3}"));
+            let _ = writeln!(
+                out,
+                "HATN modes ({} samples): minADE 3s {} m, minFDE 3s {} m, miss rate (FDE > {} m) mode 0 {} best mode {}, driven route NLL {}",
+                m.samples,
+                num(m.min_ade()),
+                num(m.min_fde()),
+                super::MISS_M,
+                pct(m.miss_rate_mode0()),
+                pct(m.miss_rate_best()),
+                num(m.route_nll())
+            );
+        }
         const CELL: usize = 15;
         let _ = write!(out, "{:<7}{:<9}", "Metric", "Horizon");
         for (m, _) in &methods {
@@ -266,6 +297,21 @@ impl EvalReport {
             "samples_with_interaction": g.with_interaction,
             "route_fallbacks": self.route_fallbacks,
             "route_mismatches": self.route_mismatches,
+            "route_inference": {
+                "samples": self.routes.samples,
+                "top1_accuracy": self.routes.top1_accuracy(),
+                "top3_accuracy": self.routes.top3_accuracy(),
+                "driven_in_served_modes": self.routes.in_served_modes_rate(),
+            },
+            "modes": (self.modes.samples > 0).then(|| json!({
+                "samples": self.modes.samples,
+                "min_ade_3s": self.modes.min_ade(),
+                "min_fde_3s": self.modes.min_fde(),
+                "miss_rate_mode0": self.modes.miss_rate_mode0(),
+                "miss_rate_best": self.modes.miss_rate_best(),
+                "miss_threshold_m": super::MISS_M,
+                "route_nll": self.modes.route_nll(),
+            })),
             "path_cv_fallbacks": self.path_cv_fallbacks,
             "methods": methods,
             "insertion_accuracy": self.insertion_accuracy,

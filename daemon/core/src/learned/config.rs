@@ -106,6 +106,18 @@ pub struct EdnConfig {
     /// whole, and what a config without the key means.
     #[serde(default)]
     pub skip_gain: bool,
+    /// A linear fallback (`edn.linear`): the linear map of the whole history to the future
+    /// increments, fitted alone by least squares on the training rows after training, which
+    /// every served increment moves toward by `linear_blend`. What the decoder learned of one
+    /// scene's traffic holds less on another; the linear map of a car's own past holds as well
+    /// there, so a blend chosen on scenes never trained on (`docs/transfer.md`) serves both.
+    /// False is what a config without the key means.
+    #[serde(default)]
+    pub linear: bool,
+    /// With `linear`: the fallback's weight in every served increment, in [0, 1] (0: the
+    /// EDN's increments exactly).
+    #[serde(default)]
+    pub linear_blend: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -162,6 +174,8 @@ impl Default for HatnConfig {
                 skip: true,
                 skip_after: true,
                 skip_gain: true,
+                linear: true,
+                linear_blend: 0.375,
             },
             train: TrainConfig {
                 seed: 1,
@@ -222,6 +236,10 @@ impl HatnConfig {
         anyhow::ensure!(
             !self.edn.skip_gain || (self.edn.skip && self.edn.skip_after),
             "edn.skip_gain needs edn.skip and edn.skip_after (the gains are fitted with the skip path after training)"
+        );
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.edn.linear_blend),
+            "edn.linear_blend must be within [0, 1]"
         );
         anyhow::ensure!(self.train.batch > 0, "train.batch must be positive");
         Ok(())

@@ -62,6 +62,10 @@ impl LearnedPredictor for ModelColumn<'_> {
             insertion: self.modes.intention.insertion_argmax(),
             goal_m: f64::from(self.modes.intention.goal_mean_m()),
             alternatives: modes[1..].iter().map(|m| m.trajectory).collect(),
+            routes: modes
+                .iter()
+                .map(|m| (m.path, f64::from(m.probability)))
+                .collect(),
         });
         true
     }

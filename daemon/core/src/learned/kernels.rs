@@ -1,7 +1,7 @@
 //! The few numeric kernels the served networks spend their time in: a dense product, a dot
 //! product and the gate activations. Activations use a branch-free exponential (Cephes' `expf`
-//! polynomial, about 1e-7 relative error), so loops over them vectorise; libm's `tanhf` and
-//! `expf` took 40 % of a tick. On x86-64 with AVX2 and FMA (checked once at run time) the same
+//! polynomial, about 1e-7 relative error), so loops over them vectorise, which libm's `tanhf`
+//! and `expf` do not. On x86-64 with AVX2 and FMA (checked once at run time) the same
 //! loops are compiled for those instructions, with the multiply-adds of the products, the dot
 //! products and the vector activations' polynomials fused (so their last bits differ from the
 //! portable build's; both are within 1e-5 of the definition).
@@ -173,9 +173,8 @@ fn matmul_body<M: MulAdd>(
 ) {
     // Rows in pairs that share each load of W (the SGN runs a row per node and step, the EDN
     // a row per mode), 32 columns at a time: eight accumulators, enough independent sums to
-    // hide the FMA latency, and two broadcasts and four loads of W per eight multiply-adds.
-    // Measured alone on this project's shapes (64 × 192, 64 × 64, 32 × 96), pairs ran at
-    // 75–78 GFLOP/s where groups of four rows (16 columns) ran at 34–60. An odd row count
+    // hide the FMA latency, and two broadcasts and four loads of W per eight multiply-adds
+    // (faster on this project's shapes than groups of four rows; see benches). An odd row count
     // starts with a group of three (24 columns) where the columns are a multiple of 24 (about
     // as fast as a pair there), else ends with a single row.
     let mut r = 0;

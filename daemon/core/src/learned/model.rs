@@ -29,8 +29,15 @@ pub struct LearnedModel {
 impl LearnedModel {
     /// Loads `dir`; every failure names the file and what is wrong with it.
     pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        Self::load_configured(dir, |_| ())
+    }
+
+    /// [`LearnedModel::load`] with the directory's config changed by `edit` first (what
+    /// `hatn eval` overrides to choose a setting without a directory per value).
+    pub fn load_configured(dir: &Path, edit: impl FnOnce(&mut HatnConfig)) -> anyhow::Result<Self> {
         anyhow::ensure!(dir.is_dir(), "no model directory at {}", dir.display());
-        let config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
+        let mut config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
+        edit(&mut config);
         let path = dir.join(WEIGHTS_FILE);
         let weights = WeightFile::load(&path)?;
         let mut model = Self::from_weights(config, weights)
@@ -61,6 +68,7 @@ impl LearnedModel {
             e.intention,
             e.skip,
             e.skip_gain,
+            e.linear.then_some(e.linear_blend as f32),
         )?;
         if let Some(extra) = weights
             .order

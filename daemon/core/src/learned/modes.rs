@@ -267,6 +267,7 @@ pub fn scene_modes(
     let plan = plan(
         routing.map,
         observations_into(track, now, &mut obs),
+        &routing.trail(scene.window.track, scene.frame),
         velocity(track, now).length(),
         routes,
     );

@@ -7,8 +7,8 @@
 //! A chain whose lanelets are on average at least [`TWO_LANE_MIN_WIDTH_M`] wide holds two
 //! lanes under one centreline (SR's roundabout): it gives three paths, the centreline and one
 //! along the middle of each half (`lane_offset_m` = ±width/4), all over the same lanelets.
-//! Cars keep to their lane there, so the lane's path is the one they follow (issue 9: half of
-//! SR's samples were at least 1 m off the centreline, where the path was worth little).
+//! Cars keep to their lane there, so the lane's path is the one they follow (on a centreline
+//! between two lanes, the path is worth little).
 
 use glam::DVec2;
 
@@ -219,18 +219,13 @@ pub const EXTEND_AFTER_M: f64 = 80.0;
 /// as the bound nodes it came from, and the extension carries a heading error far).
 const END_HEADING_M: f64 = 10.0;
 /// Wiggles of this wavelength (metres) keep half their amplitude, shorter ones less. Chosen
-/// with ridge_path against ridge on MA 008-011 fitted on 000-007 (issue 9; ridge 0.610, ADE 3 s
-/// of ridge_path 0.617, 0.584, 0.568 at 25, 40, 60 m; 0.5685 at 60 m within the bound below):
-/// 8 m leaves the 10 m wiggles of unevenly sampled bounds and folds the frame at kinks; from
-/// 40 to 60 m the frame follows how drivers steer (they round the map's straight-to-arc
-/// joints rather than turn at them): ridge_path's error across the direction of travel falls
-/// by a fifth, though the tracks' mean |d| barely changes. 100 m within 2.5 m scored 0.5655
-/// but pulls a roundabout's ring 2 m off its lane (the ring's 20 m radius is no longer a slow
-/// bend at that scale); at 60 m a 20 m ring moves inwards by 0.5 m (see the smoother's tests).
+/// with ridge_path on MA training recordings (the sweep is in CHANGELOG.md): a short cutoff
+/// leaves the wiggles of unevenly sampled bounds and folds the frame at kinks; a long one
+/// follows how drivers steer (they round the map's straight-to-arc joints rather than turn at
+/// them); much longer pulls a roundabout's ring off its lane (see the smoother's tests).
 pub const SMOOTH_CUTOFF_M: f64 = 60.0;
-/// How far the smoothing may move a path from its lanelets' centreline: at 60 m, kinked lanelet
-/// joints would be cut by up to 3.9 m on MA, which is the next lane; bounded, by what the 40 m
-/// smoothing before cut (2.5 m), at no cost to ridge_path.
+/// How far the smoothing may move a path from its lanelets' centreline: unbounded, kinked
+/// lanelet joints would be cut by a lane's width or more, into the next lane.
 pub const MAX_SMOOTHING_OFFSET_M: f64 = 2.5;
 
 /// The smoothed line of one path and what the smoothing did.

@@ -1,9 +1,8 @@
 //! Velocities from observed positions only.
 //!
-//! The INTERACTION `vx, vy` columns are not what an online tracker knows at time t: on MA
-//! recording 012 the recorded velocity at frame t is closest to the *forward* difference
-//! (`x[t+1] - x[t]`) / dt (mean deviation 0.05 m/s, against 0.10 m/s for the backward
-//! difference), so it carries part of the next position. Every feature and baseline here uses
+//! The INTERACTION `vx, vy` columns are not what an online tracker knows at time t: the
+//! recorded velocity at frame t follows the *forward* difference (`x[t+1] - x[t]`) / dt more
+//! closely than the backward one, so it carries part of the next position. Every feature and baseline here uses
 //! the backward difference of positions instead (for a track's first point, the difference to
 //! its second point, which is still no later than any window's current time).
 

@@ -12,6 +12,11 @@
 //!   and the lateral offset of a 1.5 s constant-speed, constant-yaw-rate look-ahead, which is
 //!   what separates paths that share the lanes so far (left / straight / right from one entry).
 //!   The lowest score wins; equal scores (identical geometry so far) go to the lowest path id.
+//!   A candidate must also contain where the car has been: its [`RouteTrail`] (positions every
+//!   [`TRAIL_SPACING_M`] over the last [`TRAIL_CAP`] of them, far longer than the scored
+//!   history) is walked back along the path, and only the candidates that hold the most of it
+//!   stay. On a roundabout that leaves the exits reachable from the car's own entry and lane:
+//!   a path from another entry shares the circle, not the road the car came in on.
 //!
 //! [`RouteInference::infer`] is that scoring, shared by `hatn eval` and the daemon: it takes
 //! the past as [`RouteObs`] (newest last), allocates nothing, and returns every candidate
@@ -41,6 +46,107 @@ const MAX_HEADING_ERR_RAD: f64 = std::f64::consts::FRAC_PI_3;
 const OFF_PATH_M: f64 = 2.5;
 const LOOKAHEAD_S: f64 = 1.5;
 
+/// Trail positions kept per track: with [`TRAIL_SPACING_M`], the last 96 m driven, more than a
+/// roundabout's entry to exit.
+pub const TRAIL_CAP: usize = 24;
+/// Distance driven between two trail positions, metres.
+pub const TRAIL_SPACING_M: f64 = 4.0;
+/// How far a trail position may lie from a path that contains it: a lane change within one
+/// road, or the lane paths of a two-lane lanelet, stay within it; another road does not.
+const TRAIL_OFF_PATH_M: f64 = 3.0;
+
+/// Where a vehicle has driven: a position every [`TRAIL_SPACING_M`] metres, the last
+/// [`TRAIL_CAP`] of them (a fixed ring; pushing never allocates). Built the same way from a
+/// recording's points ([`RouteTrail::of_track`]) and from the daemon's perception, one
+/// observation at a time ([`RouteTrail::push`]), so both see the same trail.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RouteTrail {
+    points: [DVec2; TRAIL_CAP],
+    /// Index of the newest position.
+    head: usize,
+    len: usize,
+}
+
+impl Default for RouteTrail {
+    fn default() -> Self {
+        Self {
+            points: [DVec2::ZERO; TRAIL_CAP],
+            head: TRAIL_CAP - 1,
+            len: 0,
+        }
+    }
+}
+
+impl RouteTrail {
+    /// The trail of `track` over its points up to `current`.
+    pub fn of_track(track: &Track, current: usize) -> Self {
+        let mut trail = Self::default();
+        for p in track.points.iter().take(current.saturating_add(1)) {
+            trail.push(p.pos);
+        }
+        trail
+    }
+
+    /// Adds an observed position: kept when it is the first, or [`TRAIL_SPACING_M`] from the
+    /// newest kept one.
+    pub fn push(&mut self, pos: DVec2) {
+        if let Some(newest) = self.newest()
+            && (pos - newest).length_squared() < TRAIL_SPACING_M * TRAIL_SPACING_M
+        {
+            return;
+        }
+        if !pos.is_finite() {
+            return;
+        }
+        self.head = (self.head + 1) % TRAIL_CAP;
+        self.points[self.head] = pos;
+        self.len = (self.len + 1).min(TRAIL_CAP);
+    }
+
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn newest(&self) -> Option<DVec2> {
+        (self.len > 0).then(|| self.points[self.head])
+    }
+
+    /// Newest first.
+    pub fn iter_back(&self) -> impl Iterator<Item = DVec2> + '_ {
+        (0..self.len).map(move |k| self.points[(self.head + TRAIL_CAP - k) % TRAIL_CAP])
+    }
+
+    /// How many trail positions, newest first, lie on `line` behind `now` (the current
+    /// position, at `now_s` on it), each behind the one after it: the part of the trail the
+    /// path contains.
+    fn support(&self, line: &Polyline, now: DVec2, now_s: f64) -> usize {
+        let (mut s, mut at) = (now_s, now);
+        let mut held = 0;
+        for p in self.iter_back() {
+            let gap = (at - p).length();
+            let Some(f) = line.project_near_within(p, s - gap - 3.0, s + 1.0, TRAIL_OFF_PATH_M)
+            else {
+                break;
+            };
+            if f.s > s + 1.0 {
+                break;
+            }
+            held += 1;
+            s = f.s;
+            at = p;
+        }
+        held
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum RouteMode {
     /// Each vehicle's true path (offline assignment of its whole track).
@@ -68,10 +174,14 @@ pub struct Routing<'a> {
     mode: RouteMode,
     oracle: Vec<Option<TrackPath>>,
     inferred: HashMap<(usize, i64), Option<PathId>>,
-    projected: HashMap<(usize, PathId), Arc<Vec<Frenet>>>,
+    /// Inferred mode: each track's last [`PROJECTION_HISTORY`] points up to a frame, projected
+    /// onto a path (see [`project_window_onto`]).
+    projected: HashMap<(usize, i64, PathId), Arc<Vec<Frenet>>>,
     /// Routes already inferred at `seed_frame`, one per track (see [`Routing::inferred_seeded`]),
-    /// read in place rather than copied into the caches.
+    /// read in place rather than copied into the caches...
     seed: &'a [Option<TrackPath>],
+    /// ...and each track's trail then.
+    seed_trails: &'a [RouteTrail],
     seed_frame: i64,
 }
 
@@ -96,14 +206,9 @@ impl<'a> Routing<'a> {
             })
             .collect();
         Self {
-            map,
-            rec,
-            mode: RouteMode::Oracle,
             oracle,
-            inferred: HashMap::new(),
-            projected: HashMap::new(),
-            seed: &[],
-            seed_frame: i64::MIN,
+            mode: RouteMode::Oracle,
+            ..Self::inferred(map, rec)
         }
     }
 
@@ -117,6 +222,7 @@ impl<'a> Routing<'a> {
             inferred: HashMap::new(),
             projected: HashMap::new(),
             seed: &[],
+            seed_trails: &[],
             seed_frame: i64::MIN,
         }
     }
@@ -126,19 +232,37 @@ impl<'a> Routing<'a> {
     }
 
     /// Inferred routes, with those of `seed` (`seed[t]`: track t's inferred route at `frame`,
-    /// `None` where it has none) already known, so routings built per vehicle on several
-    /// threads share that work. The seed is read in place: building one costs nothing.
+    /// `None` where it has none) and the trails of `trails` (`trails[t]`: track t's at `frame`)
+    /// already known, so routings built per vehicle on several threads share that work. Both
+    /// are read in place: building one costs nothing.
     pub fn inferred_seeded(
         map: &'a Map,
         rec: &'a Recording,
         frame: i64,
         seed: &'a [Option<TrackPath>],
+        trails: &'a [RouteTrail],
     ) -> Self {
         Self {
             seed,
+            seed_trails: trails,
             seed_frame: frame,
             ..Self::inferred(map, rec)
         }
+    }
+
+    /// Where `track` has driven up to `frame` (empty outside the track).
+    pub fn trail(&self, track: usize, frame: i64) -> RouteTrail {
+        if frame == self.seed_frame
+            && let Some(t) = self.seed_trails.get(track)
+        {
+            return *t;
+        }
+        self.rec
+            .tracks
+            .get(track)
+            .and_then(|t| Some((t, index_at(t, frame)?)))
+            .map(|(t, i)| RouteTrail::of_track(t, i))
+            .unwrap_or_default()
     }
 
     /// The path of `track` as known at `frame` (the frame is ignored by the oracle).
@@ -161,43 +285,89 @@ impl<'a> Routing<'a> {
                 }?;
                 Some(TrackPath {
                     path,
-                    frenet: self.on_path(track, path),
+                    frenet: self.on_path(track, frame, path),
                 })
             }
         }
     }
 
-    /// The whole of `track` projected onto `path` (cached).
-    pub fn on_path(&mut self, track: usize, path: PathId) -> Arc<Vec<Frenet>> {
-        if let Some(Some(seeded)) = self.seed.get(track)
+    /// `track` projected onto `path` as known at `frame`: its last [`PROJECTION_HISTORY`]
+    /// points up to `frame` projected, the rest continued from them (cached).
+    pub fn on_path(&mut self, track: usize, frame: i64, path: PathId) -> Arc<Vec<Frenet>> {
+        if frame == self.seed_frame
+            && let Some(Some(seeded)) = self.seed.get(track)
             && seeded.path == path
         {
             return seeded.frenet.clone();
         }
-        if let Some(f) = self.projected.get(&(track, path)) {
+        if let Some(f) = self.projected.get(&(track, frame, path)) {
             return f.clone();
         }
+        let points = &self.rec.tracks[track].points;
+        let current =
+            index_at(&self.rec.tracks[track], frame).unwrap_or(points.len().saturating_sub(1));
         let mut f = Vec::new();
-        project_onto(self.map, path, &self.rec.tracks[track].points, &mut f);
+        project_window_onto(self.map, path, points, current, &mut f);
         let f = Arc::new(f);
-        self.projected.insert((track, path), f.clone());
+        self.projected.insert((track, frame, path), f.clone());
         f
     }
 }
 
-/// The inferred path of `track` at `frame` (`None` outside the track): what
-/// [`Routing::route`] infers on a cache miss, and the daemon for every track once a tick.
-pub fn infer_path_at(map: &Map, track: &Track, frame: i64) -> Option<PathId> {
+/// The index of `frame` in `track` (`None` outside it).
+fn index_at(track: &Track, frame: i64) -> Option<usize> {
     let idx = usize::try_from(frame - track.first_frame()).ok()?;
-    if idx < track.points.len() {
-        infer_path(map, track, idx)
-    } else {
-        None
+    (idx < track.points.len()).then_some(idx)
+}
+
+/// The inferred path of `track` at `frame` (`None` outside the track): what
+/// [`Routing::route`] infers on a cache miss.
+pub fn infer_path_at(map: &Map, track: &Track, frame: i64) -> Option<PathId> {
+    infer_path(map, track, index_at(track, frame)?)
+}
+
+/// [`infer_path_at`] with the track's trail given (the daemon keeps each track's).
+pub fn infer_path_at_with(
+    map: &Map,
+    track: &Track,
+    frame: i64,
+    trail: &RouteTrail,
+) -> Option<PathId> {
+    infer_path_with(map, track, index_at(track, frame)?, trail)
+}
+
+/// Points of a track that an inferred route's projection starts from: what the daemon keeps
+/// of each track (its history ring), so offline evaluation projects what hatnd projects.
+pub const PROJECTION_HISTORY: usize = 32;
+
+/// `points` projected onto `path` into `out` (cleared; its capacity reused), as of
+/// `current`: the last [`PROJECTION_HISTORY`] points up to `current` are projected from the
+/// first of them on (each near the previous), and the points before and after continue that
+/// projection backward and forward. A track that is its own last `PROJECTION_HISTORY` points
+/// (the daemon's) is projected exactly as [`project_onto`] does.
+pub fn project_window_onto(
+    map: &Map,
+    path: PathId,
+    points: &[TrackPoint],
+    current: usize,
+    out: &mut Vec<Frenet>,
+) {
+    out.clear();
+    out.resize(points.len(), Frenet::default());
+    let start = (current + 1)
+        .saturating_sub(PROJECTION_HISTORY)
+        .min(points.len());
+    let line = &map.path(path).line;
+    project_track_into(line, &points[start..], &mut out[start..]);
+    for i in (0..start).rev() {
+        let next = out[i + 1];
+        let step = (points[i].pos - points[i + 1].pos).length();
+        out[i] = line.project_near(points[i].pos, next.s - step - 2.0, next.s + step + 2.0);
     }
 }
 
-/// `points` projected onto `path` into `out` (cleared; its capacity reused): the projection of
-/// [`Routing::on_path`].
+/// `points` projected onto `path` into `out` (cleared; its capacity reused), each near the
+/// previous projection.
 pub fn project_onto(map: &Map, path: PathId, points: &[TrackPoint], out: &mut Vec<Frenet>) {
     out.clear();
     out.resize(points.len(), Frenet::default());
@@ -335,10 +505,11 @@ impl RouteInference {
     }
 
     /// Candidate paths of the vehicle whose past is `hist` (newest last, at most
-    /// [`ROUTE_HISTORY`] used), ranked best first (lowest score; equal scores by path id), with
-    /// softmax probabilities. Empty when no path fits (off the map, wrong way). Allocates
-    /// nothing.
-    pub fn infer(&mut self, map: &Map, hist: &[RouteObs]) -> &[RouteCandidate] {
+    /// [`ROUTE_HISTORY`] used) and whose trail is `trail`, ranked best first (lowest score;
+    /// equal scores by path id), with softmax probabilities; only the candidates that contain
+    /// the most of the trail are kept (an empty trail keeps all). Empty when no path fits (off
+    /// the map, wrong way). Allocates nothing.
+    pub fn infer(&mut self, map: &Map, hist: &[RouteObs], trail: &RouteTrail) -> &[RouteCandidate] {
         self.raw_len = 0;
         self.ranked_len = 0;
         let hist = &hist[hist.len().saturating_sub(ROUTE_HISTORY)..];
@@ -364,18 +535,31 @@ impl RouteInference {
             }
         }
         let look = lookahead(hist);
+        let mut most_held = 0;
         for i in 0..self.raw_len {
             let (pid, a, b) = self.raw[i];
-            if let Some((score, at)) = path_score(&map.path(pid).line, hist, a, b, look) {
+            let line = &map.path(pid).line;
+            if let Some((score, at)) = path_score(line, hist, a, b, look) {
+                let held = trail.support(line, cur.pos, at.s);
+                most_held = most_held.max(held);
+                // The trail held is kept in `probability` until the softmax below.
                 self.ranked[self.ranked_len] = RouteCandidate {
                     path: pid,
                     score,
                     at,
-                    probability: 0.0,
+                    probability: held as f64,
                 };
                 self.ranked_len += 1;
             }
         }
+        let mut kept = 0;
+        for i in 0..self.ranked_len {
+            if self.ranked[i].probability >= most_held as f64 {
+                self.ranked[kept] = self.ranked[i];
+                kept += 1;
+            }
+        }
+        self.ranked_len = kept;
         let ranked = &mut self.ranked[..self.ranked_len];
         ranked.sort_unstable_by(|x, y| x.score.total_cmp(&y.score).then(x.path.cmp(&y.path)));
         if let Some(best) = ranked.first().map(|c| c.score) {
@@ -438,6 +622,50 @@ pub fn route_modes(
     n
 }
 
+/// Whether `other` runs through the lanelets `driven` does over the `ahead_m` metres of
+/// `driven` from arc length `from_s` (from the lanelet the car is in to the one it reaches):
+/// then both are one route for a prediction of those metres, whatever they do after, and two
+/// lane paths of one two-lane lanelet are one route (route inference merges them into one
+/// mode).
+pub fn same_route_ahead(
+    map: &Map,
+    driven: PathId,
+    from_s: f64,
+    other: PathId,
+    ahead_m: f64,
+) -> bool {
+    if driven == other {
+        return true;
+    }
+    let (a, b) = (map.path(driven), map.path(other));
+    let first = a
+        .lanelet_s
+        .iter()
+        .position(|&(_, end)| from_s < end)
+        .unwrap_or(a.lanelets.len().saturating_sub(1));
+    let Some(start) = a
+        .lanelets
+        .get(first)
+        .and_then(|l| b.lanelets.iter().position(|x| x == l))
+    else {
+        return false;
+    };
+    let end_s = from_s + ahead_m.max(0.0);
+    for (k, (lanelet, &(start_s, _))) in a.lanelets[first..]
+        .iter()
+        .zip(&a.lanelet_s[first..])
+        .enumerate()
+    {
+        if k > 0 && start_s >= end_s {
+            break;
+        }
+        if b.lanelets.get(start + k) != Some(lanelet) {
+            return false;
+        }
+    }
+    true
+}
+
 /// Whether `a` and `b` run through the same lanelets from where the vehicle is now for the
 /// next `horizon_m` metres (then they are one route: the same centreline, hence trajectory, or
 /// two lanes of one two-lane path, of which the better-fitting one is kept).
@@ -469,12 +697,22 @@ fn same_future(map: &Map, a: &RouteCandidate, b: &RouteCandidate, horizon_m: f64
 }
 
 /// The most likely path of `track` at observation `current`, from its last [`ROUTE_HISTORY`]
-/// observations only (see the module docs).
+/// observations and its trail up to then (see the module docs).
 pub fn infer_path(map: &Map, track: &Track, current: usize) -> Option<PathId> {
+    infer_path_with(map, track, current, &RouteTrail::of_track(track, current))
+}
+
+/// [`infer_path`] with the trail given (the daemon keeps each track's).
+pub fn infer_path_with(
+    map: &Map,
+    track: &Track,
+    current: usize,
+    trail: &RouteTrail,
+) -> Option<PathId> {
     let mut buf = [RouteObs::default(); ROUTE_HISTORY];
     let hist = observations_into(track, current, &mut buf);
     let mut inference = RouteInference::default();
-    inference.infer(map, hist).first().map(|c| c.path)
+    inference.infer(map, hist, trail).first().map(|c| c.path)
 }
 
 /// Where a constant speed and yaw rate (from the history) put the vehicle in [`LOOKAHEAD_S`].
@@ -545,4 +783,73 @@ fn path_score(
         score += (g.d / 1.5).powi(2);
     }
     Some((score, f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::test_map::{crossing, v};
+
+    #[test]
+    fn a_trail_keeps_one_position_per_spacing_and_the_newest_cap() {
+        let mut trail = RouteTrail::default();
+        assert!(trail.is_empty() && trail.newest().is_none());
+        // Every 0.5 m for 200 m: one kept per TRAIL_SPACING_M, the last TRAIL_CAP of them.
+        for i in 0..=400 {
+            trail.push(v(0.5 * i as f64, 0.0));
+        }
+        trail.push(DVec2::new(f64::NAN, 0.0));
+        assert_eq!(trail.len(), TRAIL_CAP);
+        assert_eq!(trail.newest(), Some(v(200.0, 0.0)));
+        let xs: Vec<f64> = trail.iter_back().map(|p| p.x).collect();
+        assert!(
+            xs.windows(2)
+                .all(|w| (w[0] - w[1] - TRAIL_SPACING_M).abs() < 1e-9)
+        );
+        trail.clear();
+        assert!(trail.is_empty());
+    }
+
+    #[test]
+    fn a_trail_that_one_path_holds_rules_out_the_other() {
+        let map = crossing();
+        // Heading north-east at the crossing: both roads score alike on the history alone.
+        let hist: Vec<RouteObs> = (0..ROUTE_HISTORY)
+            .map(|i| RouteObs {
+                t_s: 0.1 * (i as f64 - (ROUTE_HISTORY - 1) as f64),
+                pos: v(999.0 + 0.1 * i as f64, 999.0 + 0.1 * i as f64),
+                yaw: std::f64::consts::FRAC_PI_4,
+            })
+            .collect();
+        let mut inference = RouteInference::default();
+        let both = inference.infer(&map, &hist, &RouteTrail::default()).len();
+        assert!(both >= 2, "{both} candidates");
+        // A trail up the south-north road keeps that road only.
+        let mut trail = RouteTrail::default();
+        for y in [970.0, 975.0, 980.0, 985.0, 990.0, 995.0] {
+            trail.push(v(1000.0, y));
+        }
+        let kept = inference.infer(&map, &hist, &trail);
+        assert!(!kept.is_empty());
+        for c in kept {
+            let heading = map.path(c.path).line.heading_at(c.at.s);
+            assert!(
+                (heading - std::f64::consts::FRAC_PI_2).abs() < 0.2,
+                "path {} heads {heading}",
+                c.path
+            );
+        }
+    }
+
+    #[test]
+    fn the_same_route_ahead_is_the_same_lanelets() {
+        let map = crossing();
+        let ids: Vec<PathId> = map.reference_paths.iter().map(|p| p.id).collect();
+        for &a in &ids {
+            assert!(same_route_ahead(&map, a, 0.0, a, 30.0));
+            for &b in ids.iter().filter(|&&b| b != a) {
+                assert!(!same_route_ahead(&map, a, 0.0, b, 30.0));
+            }
+        }
+    }
 }

@@ -36,6 +36,10 @@ pub struct EvalArgs {
     /// trained one (`hatn_adapted`), with the paper's ADE 1–4.
     #[arg(long, requires = "model")]
     pub adapt: bool,
+    /// With --model: serve with this weight of the model's linear fallback instead of its
+    /// config's `edn.linear_blend` (0 to 1; the model must have one: `hatn fit-linear`).
+    #[arg(long, requires = "model", value_name = "W")]
+    pub linear_blend: Option<f64>,
     #[command(flatten)]
     pub mekf: crate::cli::MekfArgs,
     /// With --model: instead of scoring, time the model per batch of 8, 32, 64 and 128
@@ -78,8 +82,12 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let mut model = match &args.model {
         Some(dir) => Some(
-            LearnedModel::load(dir)
-                .with_context(|| format!("loading --model {}", dir.display()))?,
+            LearnedModel::load_configured(dir, |c| {
+                if let Some(w) = args.linear_blend {
+                    c.edn.linear_blend = w;
+                }
+            })
+            .with_context(|| format!("loading --model {}", dir.display()))?,
         ),
         None => None,
     };

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod daemon;
 pub mod demo;
 pub mod eval;
+pub mod fit_linear;
 pub mod inspect;
 pub mod render;
 pub mod replay;
@@ -39,6 +40,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Train the SGN and the EDN on recordings and write a model directory.
     Train(train::TrainArgs),
+    /// Fit a model directory's linear fallback on its training recordings and set its blend.
+    FitLinear(fit_linear::FitLinearArgs),
     /// Simulate a scene, start hatnd, replay it through the client, and summarise.
     Demo(demo::DemoArgs),
     /// Measure the per-tick latency, its stages, memory per vehicle, and the IPC overhead.
@@ -58,6 +61,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Train(a) => train::run(a),
+        Command::FitLinear(a) => fit_linear::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Bench(a) => bench::run(a),
     }

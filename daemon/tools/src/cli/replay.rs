@@ -32,7 +32,7 @@ use hatn_core::learned::eval::{AdaptationScores, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::Routing;
 use hatn_core::scene::motion::velocity;
-use hatn_core::scene::routes::{RouteInference, RouteMode, observations};
+use hatn_core::scene::routes::{RouteInference, RouteMode, RouteTrail, observations};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
@@ -328,6 +328,7 @@ pub fn replay(
                         let p = primary_trajectory(
                             map,
                             &observations(track, w.current),
+                            &RouteTrail::of_track(track, w.current),
                             Motion {
                                 pos: track.points[w.current].pos,
                                 vel: velocity(track, w.current),

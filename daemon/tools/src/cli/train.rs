@@ -84,6 +84,10 @@ pub struct TrainArgs {
     /// trains), or none. See docs/results.md on the skip path and position noise.
     #[arg(long, value_enum)]
     pub skip: Option<SkipFit>,
+    /// Weight of the linear fallback in every served increment (`edn.linear_blend`, 0 to 1;
+    /// 0 leaves the EDN's increments exactly).
+    #[arg(long, value_name = "W")]
+    pub linear_blend: Option<f64>,
     /// CPU backend.
     #[arg(long, value_enum, default_value_t = CpuBackend::Flex)]
     pub backend: CpuBackend,
@@ -139,7 +143,13 @@ fn bar(quiet: bool, template: &str) -> ProgressBar {
     bar
 }
 
-fn dataset(map: &Map, recs: &[Recording], stride: usize, what: &str, quiet: bool) -> Dataset {
+pub(crate) fn dataset(
+    map: &Map,
+    recs: &[Recording],
+    stride: usize,
+    what: &str,
+    quiet: bool,
+) -> Dataset {
     let total: usize = recs.iter().map(|r| windows(r, stride).len()).sum();
     let b = bar(quiet, "{msg} [{bar:40}] {pos}/{len} windows, {eta}");
     b.set_length(total as u64);
@@ -192,6 +202,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(w) = args.near_weight {
         config.edn.near_weight = w;
+    }
+    if let Some(w) = args.linear_blend {
+        config.edn.linear = true;
+        config.edn.linear_blend = w;
     }
     config.validate()?;
 

@@ -30,6 +30,10 @@ pub struct Edn {
     /// How much of the decoder's own change of each increment is kept, per step and coordinate
     /// (`[T_F, 2]` flattened, `EdnConfig::skip_gain`); none: all of it.
     gain: Option<Vec<f32>>,
+    /// The linear fallback (`EdnConfig::linear`): a linear map of the flattened history to
+    /// what the future increments add to the current one, fitted alone on the training rows,
+    /// and its weight in every served increment (`EdnConfig::linear_blend`).
+    linear: Option<(Linear, f32)>,
 }
 
 /// Future increments of s and d (m), `[T_F, 2]` flattened.
@@ -68,6 +72,7 @@ impl Edn {
         intention: super::super::config::IntentionSignal,
         skip: bool,
         gain: bool,
+        linear_blend: Option<f32>,
     ) -> anyhow::Result<Self> {
         let skip = if skip {
             Some(Linear::load(w, "edn.skip", T_H * EDN_IN, 2 * T_F)?)
@@ -79,9 +84,14 @@ impl Edn {
         } else {
             None
         };
+        let linear = match linear_blend {
+            Some(blend) => Some((Linear::load(w, "edn.linear", T_H * EDN_IN, 2 * T_F)?, blend)),
+            None => None,
+        };
         Ok(Self {
             skip,
             gain,
+            linear,
             hidden,
             goal_input: intention.goal(),
             time_input: intention.time(),
@@ -105,9 +115,19 @@ impl Edn {
     }
 
     /// Floats of one row's context: the encoder's last state, then the skip path's
-    /// increments when the model has one (they too are fixed by the history alone).
+    /// increments when the model has one, then the linear fallback's increments when it has
+    /// one (they too are fixed by the history alone).
     pub fn context_width(&self) -> usize {
-        self.hidden + self.skip.as_ref().map_or(0, |l| l.d_out)
+        self.hidden + self.skip_width() + self.linear.as_ref().map_or(0, |(l, _)| l.d_out)
+    }
+
+    fn skip_width(&self) -> usize {
+        self.skip.as_ref().map_or(0, |l| l.d_out)
+    }
+
+    /// The linear fallback's weight in the served increments (0 without one).
+    pub fn linear_blend(&self) -> f32 {
+        self.linear.as_ref().map_or(0.0, |(_, b)| *b)
     }
 
     /// The contexts of `rows` histories stored one after another (`[rows, T_H, EDN_IN]`), left
@@ -117,27 +137,37 @@ impl Edn {
         s.work.edn_encodes += rows as u64;
         let histories = &histories[..rows * T_H * EDN_IN];
         s.context_rows = rows;
-        let Some(skip) = &self.skip else {
+        if self.skip.is_none() && self.linear.is_none() {
             s.context.clear();
             s.context.resize(rows * self.hidden, 0.0);
             self.encoder
                 .run(histories, rows, T_H, &mut s.context, &mut s.gru);
             return;
-        };
+        }
         s.state.clear();
         s.state.resize(rows * self.hidden, 0.0);
         self.encoder
             .run(histories, rows, T_H, &mut s.state, &mut s.gru);
-        s.y1.resize(rows * skip.d_out, 0.0);
-        skip.forward(histories, rows, &mut s.y1);
+        let (skip_w, linear_w) = (
+            self.skip_width(),
+            self.context_width() - self.hidden - self.skip_width(),
+        );
+        s.y1.resize(rows * skip_w, 0.0);
+        if let Some(skip) = &self.skip {
+            skip.forward(histories, rows, &mut s.y1);
+        }
+        s.y2.resize(rows * linear_w, 0.0);
+        if let Some((linear, _)) = &self.linear {
+            linear.forward(histories, rows, &mut s.y2);
+        }
         s.context.clear();
-        for (h, y) in s
-            .state
-            .chunks_exact(self.hidden)
-            .zip(s.y1.chunks_exact(skip.d_out))
-        {
-            s.context.extend_from_slice(h);
-            s.context.extend_from_slice(y);
+        for r in 0..rows {
+            s.context
+                .extend_from_slice(&s.state[r * self.hidden..(r + 1) * self.hidden]);
+            s.context
+                .extend_from_slice(&s.y1[r * skip_w..(r + 1) * skip_w]);
+            s.context
+                .extend_from_slice(&s.y2[r * linear_w..(r + 1) * linear_w]);
         }
     }
 
@@ -266,7 +296,7 @@ impl Edn {
         let n = rows.len().min(out.len());
         let hid = self.hidden;
         let width = self.context_width();
-        let with_skip = width > hid;
+        let with_skip = self.skip.is_some();
         s.state.clear();
         for row in s.context.chunks_exact(width).take(n) {
             s.state.extend_from_slice(&row[..hid]);
@@ -371,6 +401,28 @@ impl Edn {
                 };
                 inc[2 * k] = prev[0];
                 inc[2 * k + 1] = prev[1];
+            }
+        }
+        // The linear fallback: each served increment moves toward the current one plus the
+        // linear map of the history, by the blend (the decoder is fed its own increments, so
+        // the decoder's state does not depend on it). The Jacobian of the positions scales
+        // with what is kept of the decoder's.
+        if let Some((_, blend)) = &self.linear {
+            let skip_w = self.skip_width();
+            for (q, (inc, row)) in out.iter_mut().zip(rows).take(n).enumerate() {
+                let lin = &s.context[q * width + hid + skip_w..(q + 1) * width];
+                for k in 0..steps {
+                    for c in 0..2 {
+                        let linear = row.prev[c] + lin[2 * k + c];
+                        inc[2 * k + c] += blend * (linear - inc[2 * k + c]);
+                    }
+                }
+            }
+            if tau > 0 {
+                let keep = 1.0 - blend;
+                for j in &mut s.jacobian {
+                    *j *= keep;
+                }
             }
         }
     }
@@ -579,13 +631,24 @@ pub(crate) fn random_edn_with(
     seed: u64,
     skip: bool,
 ) -> (Edn, Vec<f32>) {
-    random_edn_full(hidden, dense, seed, skip, false)
+    random_edn_full(hidden, dense, seed, skip, false, None)
 }
 
 /// [`random_edn_with`] with a skip path and gains (0.3 to 1.1) on the decoder's changes.
 #[cfg(test)]
 pub(crate) fn random_edn_gained(hidden: usize, dense: usize, seed: u64) -> (Edn, Vec<f32>) {
-    random_edn_full(hidden, dense, seed, true, true)
+    random_edn_full(hidden, dense, seed, true, true, None)
+}
+
+/// [`random_edn_gained`] with a linear fallback of weight `blend`.
+#[cfg(test)]
+pub(crate) fn random_edn_linear(
+    hidden: usize,
+    dense: usize,
+    seed: u64,
+    blend: f32,
+) -> (Edn, Vec<f32>) {
+    random_edn_full(hidden, dense, seed, true, true, Some(blend))
 }
 
 #[cfg(test)]
@@ -595,6 +658,7 @@ fn random_edn_full(
     seed: u64,
     skip: bool,
     gain: bool,
+    linear: Option<f32>,
 ) -> (Edn, Vec<f32>) {
     let mut state = seed
         .wrapping_mul(6364136223846793005)
@@ -639,6 +703,13 @@ fn random_edn_full(
         let g: Vec<f32> = (0..2 * T_F).map(|_| 0.7 + next()).collect();
         w.insert("edn.gain", vec![2 * T_F], g);
     }
+    if linear.is_some() {
+        let n = T_H * EDN_IN * 2 * T_F;
+        let weight: Vec<f32> = (0..n).map(|_| 0.1 * next()).collect();
+        let bias: Vec<f32> = (0..2 * T_F).map(|_| next()).collect();
+        w.insert("edn.linear.weight", vec![T_H * EDN_IN, 2 * T_F], weight);
+        w.insert("edn.linear.bias", vec![2 * T_F], bias);
+    }
     let edn = Edn::load(
         &mut w,
         hidden,
@@ -646,6 +717,7 @@ fn random_edn_full(
         super::super::config::IntentionSignal::GoalTime,
         skip,
         gain,
+        linear,
     )
     .expect("a complete random EDN");
     // A vehicle at about 8 m/s: increments of 0.8 m along the path, small lateral ones.
@@ -710,6 +782,7 @@ mod tests {
             rows_together_match_alone(random_edn_with(8, 6, 5, skip));
         }
         rows_together_match_alone(random_edn_gained(8, 6, 5));
+        rows_together_match_alone(random_edn_linear(8, 6, 5, 0.4));
     }
 
     fn rows_together_match_alone((edn, base): (Edn, Vec<f32>)) {
@@ -772,6 +845,40 @@ mod tests {
             jacobian_matches_finite_differences(random_edn_with(8, 6, 3, skip));
         }
         jacobian_matches_finite_differences(random_edn_gained(8, 6, 3));
+        jacobian_matches_finite_differences(random_edn_linear(8, 6, 3, 0.4));
+    }
+
+    /// The linear fallback moves every served increment toward the current one plus its
+    /// linear map of the history by the blend; at 0 it leaves the EDN's bit for bit.
+    #[test]
+    fn the_linear_fallback_blends_every_increment_toward_its_own() {
+        let (gained, history) = random_edn_gained(8, 6, 7);
+        let start = DecodeRow::of(&history, 10.0, None).prev;
+        let mut s = Scratch::default();
+        let mut plain = [0.0; 2 * T_F];
+        gained.encode(&history, &mut s);
+        gained.decode(&history, 10.0, &mut s, &mut plain);
+        for blend in [0.0f32, 0.3, 1.0] {
+            let (edn, _) = random_edn_linear(8, 6, 7, blend);
+            let mut lin = [0.0f32; 2 * T_F];
+            let (layer, _) = edn.linear.as_ref().expect("a fallback");
+            layer.forward(&history, 1, &mut lin);
+            let mut out = [0.0; 2 * T_F];
+            edn.encode(&history, &mut s);
+            edn.decode(&history, 10.0, &mut s, &mut out);
+            if blend == 0.0 {
+                assert_eq!(out, plain);
+                continue;
+            }
+            for i in 0..2 * T_F {
+                let want = plain[i] + blend * (start[i % 2] + lin[i] - plain[i]);
+                assert!(
+                    (out[i] - want).abs() < 1e-5,
+                    "{i}: {} against {want}",
+                    out[i]
+                );
+            }
+        }
     }
 
     /// The skip path adds to every increment what the history alone fixes.

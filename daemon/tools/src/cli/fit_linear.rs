@@ -1,0 +1,69 @@
+//! `hatn fit-linear`: fit (or refit) a model directory's linear fallback (`edn.linear`) on its
+//! training recordings and set its blend, without training the networks again. `hatn train`
+//! fits the same fallback, the same way, as its last stage.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+
+use hatn_core::data::{ReadOptions, read_recordings};
+use hatn_core::learned::calibration::CALIBRATION_FILE;
+use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
+use hatn_core::learned::weights::WeightFile;
+use hatn_core::map::Map;
+use hatn_model::HatnConfig;
+use hatn_model::model::insert_linear;
+use hatn_model::train::fit_linear;
+
+#[derive(Debug, clap::Args)]
+pub struct FitLinearArgs {
+    /// Model directory (`hatn train --out`) to add the fallback to.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Lanelet2 map (.osm) of the recordings.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The model's training recordings (files, or directories of *.csv).
+    #[arg(long, num_args = 1.., required = true)]
+    pub tracks: Vec<PathBuf>,
+    /// The fallback's weight in every served increment, 0 to 1 (default: the config's
+    /// `edn.linear_blend`, or the built-in default where the model has no fallback yet).
+    #[arg(long)]
+    pub blend: Option<f64>,
+}
+
+pub fn run(args: FitLinearArgs) -> anyhow::Result<()> {
+    let config_path = args.model.join(CONFIG_FILE);
+    let mut config = HatnConfig::load(&config_path)?;
+    let blend = args.blend.unwrap_or(if config.edn.linear {
+        config.edn.linear_blend
+    } else {
+        HatnConfig::default().edn.linear_blend
+    });
+    config.edn.linear = true;
+    config.edn.linear_blend = blend;
+    config.validate().context("--blend")?;
+    let map =
+        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let recs =
+        read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
+    let train = super::train::dataset(&map, &recs, config.train.stride, "train", false);
+    anyhow::ensure!(train.n > 0, "no training samples in --tracks");
+    let (weight, bias) = fit_linear(&train)?;
+    let weights_path = args.model.join(WEIGHTS_FILE);
+    let mut weights = WeightFile::load(&weights_path)?;
+    insert_linear(&mut weights, weight, bias);
+    weights.save(&weights_path)?;
+    config.save(&config_path)?;
+    eprintln!(
+        "linear fallback fitted on {} samples, blend {blend}, written to {}",
+        train.n,
+        args.model.display()
+    );
+    if args.model.join(CALIBRATION_FILE).exists() {
+        eprintln!(
+            "note: {CALIBRATION_FILE} was fitted to the model before; run `hatn eval --calibrate` again"
+        );
+    }
+    Ok(())
+}
