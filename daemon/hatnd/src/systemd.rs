@@ -175,14 +175,21 @@ mod tests {
         }
     }
 
-    #[test]
-    fn pings_when_due_and_reconnects_to_a_new_socket() {
-        let dir = std::env::temp_dir().join(format!("hatnd-sd-{}", std::process::id()));
+    /// A non-blocking notification socket of systemd's kind in a fresh folder named by `tag`:
+    /// the folder, the socket's path and its receiving end.
+    fn notify_socket(tag: &str) -> (std::path::PathBuf, std::path::PathBuf, UnixDatagram) {
+        let dir = std::env::temp_dir().join(format!("hatnd-sd-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("notify");
         let _ = std::fs::remove_file(&path);
         let server = UnixDatagram::bind(&path).unwrap();
         server.set_nonblocking(true).unwrap();
+        (dir, path, server)
+    }
+
+    #[test]
+    fn pings_when_due_and_reconnects_to_a_new_socket() {
+        let (dir, path, server) = notify_socket("reconnect");
         let mut sd = Systemd {
             watchdog: Some(watchdog(&path, Duration::from_secs(3600))),
         };
@@ -245,12 +252,7 @@ mod tests {
 
     #[test]
     fn a_ping_allocates_nothing() {
-        let dir = std::env::temp_dir().join(format!("hatnd-sd-alloc-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("notify");
-        let _ = std::fs::remove_file(&path);
-        let server = UnixDatagram::bind(&path).unwrap();
-        server.set_nonblocking(true).unwrap();
+        let (dir, path, server) = notify_socket("alloc");
         // Due on every call.
         let mut sd = Systemd {
             watchdog: Some(watchdog(&path, Duration::ZERO)),
