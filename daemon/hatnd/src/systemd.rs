@@ -53,13 +53,7 @@ impl Systemd {
                     ping_every_ms = every.as_secs_f64() * 1e3,
                     "systemd watchdog enabled"
                 );
-                Watchdog {
-                    socket: connect(&path),
-                    path,
-                    every,
-                    next: Instant::now(),
-                    failures: 0,
-                }
+                Watchdog::new(path, every)
             });
         Self { watchdog }
     }
@@ -94,6 +88,17 @@ impl Systemd {
 }
 
 impl Watchdog {
+    /// Pings every `every` on the socket at `path`, the first one due now.
+    fn new(path: OsString, every: Duration) -> Self {
+        Self {
+            socket: connect(&path),
+            path,
+            every,
+            next: Instant::now(),
+            failures: 0,
+        }
+    }
+
     fn ping(&mut self, now: Instant) {
         let sent = self.send().or_else(|e| {
             if e.kind() == ErrorKind::WouldBlock {
@@ -165,14 +170,7 @@ mod tests {
     use super::*;
 
     fn watchdog(path: &std::path::Path, every: Duration) -> Watchdog {
-        let path = OsString::from(path);
-        Watchdog {
-            socket: connect(&path),
-            path,
-            every,
-            next: Instant::now(),
-            failures: 0,
-        }
+        Watchdog::new(OsString::from(path), every)
     }
 
     /// A non-blocking notification socket of systemd's kind in a fresh folder named by `tag`:

@@ -224,14 +224,7 @@ impl Hatn {
         let linear = if config.edn.linear {
             let path = dir.join(WEIGHTS_FILE);
             let mut w = WeightFile::load(&path)?;
-            let shape = [T_H * EDN_IN, 2 * T_F];
-            let weight = w
-                .take("edn.linear.weight", &shape)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let bias = w
-                .take("edn.linear.bias", &shape[1..])
-                .with_context(|| format!("reading {}", path.display()))?;
-            Some((weight, bias))
+            Some(take_linear(&mut w).with_context(|| format!("reading {}", path.display()))?)
         } else {
             None
         };
@@ -321,8 +314,18 @@ impl Hatn {
     }
 }
 
+const LINEAR_WEIGHT: &str = "edn.linear.weight";
+const LINEAR_BIAS: &str = "edn.linear.bias";
+
 /// Puts the linear fallback's tensors into `w`, replacing any there.
 pub fn insert_linear(w: &mut WeightFile, weight: Vec<f32>, bias: Vec<f32>) {
-    w.insert("edn.linear.weight", vec![T_H * EDN_IN, 2 * T_F], weight);
-    w.insert("edn.linear.bias", vec![2 * T_F], bias);
+    w.insert(LINEAR_WEIGHT, vec![T_H * EDN_IN, 2 * T_F], weight);
+    w.insert(LINEAR_BIAS, vec![2 * T_F], bias);
+}
+
+/// Takes the linear fallback's weight and bias out of `w`, as [`insert_linear`] put them.
+fn take_linear(w: &mut WeightFile) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    let weight = w.take(LINEAR_WEIGHT, &[T_H * EDN_IN, 2 * T_F])?;
+    let bias = w.take(LINEAR_BIAS, &[2 * T_F])?;
+    Ok((weight, bias))
 }

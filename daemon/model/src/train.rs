@@ -313,7 +313,7 @@ pub fn fit_skip(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
 /// squares as a skip path fitted before training, alone, so it predicts the increments by
 /// itself.
 pub fn fit_linear(d: &Dataset) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
-    fit_skip_on(d, None).context("fitting the linear fallback")
+    fit_skip(d).context("fitting the linear fallback")
 }
 
 /// A skip path fitted after training: its weight `[T_H * EDN_IN, 2 T_F]` and bias, and with

@@ -232,11 +232,7 @@ impl<'m> Assigner<'m> {
     /// Whether `p`, at arc length `s` of `path`, lies in the path's lanelet there or in one
     /// of its neighbours along the path.
     fn inside_path(&self, path: &ReferencePath, s: f64, p: DVec2) -> bool {
-        let i = path
-            .lanelet_s
-            .iter()
-            .position(|&(_, end)| s < end)
-            .unwrap_or(path.lanelets.len() - 1);
+        let i = path.lanelet_index_at(s);
         let lo = i.saturating_sub(1);
         let hi = (i + 1).min(path.lanelets.len() - 1);
         path.lanelets[lo..=hi]

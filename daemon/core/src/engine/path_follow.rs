@@ -63,6 +63,19 @@ impl PathPlan {
     pub fn modes(&self) -> &[RouteCandidate] {
         &self.modes[..self.n]
     }
+
+    /// The primary (most probable) mode's trajectory from `now`, or `None` without a mode.
+    pub fn primary_trajectory(
+        &self,
+        map: &Map,
+        now: Motion,
+        lateral: Lateral,
+    ) -> Option<Trajectory> {
+        let m = self.modes().first()?;
+        let mut out = [DVec2::ZERO; T_F];
+        follow_path(&map.path(m.path).line, m.at, now, lateral, &mut out);
+        Some(out)
+    }
 }
 
 /// Infers the routes of a vehicle from `hist` (newest last) and its `trail`, moving at `speed`,
@@ -134,11 +147,7 @@ pub fn primary_trajectory(
     lateral: Lateral,
     scratch: &mut RouteInference,
 ) -> Option<Trajectory> {
-    let p = plan(map, hist, trail, now.vel.length(), scratch);
-    let m = p.modes().first()?;
-    let mut out = [DVec2::ZERO; T_F];
-    follow_path(&map.path(m.path).line, m.at, now, lateral, &mut out);
-    Some(out)
+    plan(map, hist, trail, now.vel.length(), scratch).primary_trajectory(map, now, lateral)
 }
 
 #[cfg(test)]

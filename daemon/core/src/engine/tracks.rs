@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use glam::DVec2;
 use hatn_types::AgentKind;
 
+use crate::ring::Ring;
 use crate::scene::routes::{PROJECTION_HISTORY, RouteTrail};
 
 /// Past states kept per track: enough for `T_H` steps of model input plus online adaptation,
@@ -22,36 +23,20 @@ pub struct HistoryPoint {
 
 /// A fixed-capacity ring of the newest [`HISTORY_CAP`] points, and the trail of every point
 /// since the track (re)started, for route inference.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct History {
-    points: [HistoryPoint; HISTORY_CAP],
-    /// Index of the newest point.
-    head: usize,
-    len: usize,
+    points: Ring<HistoryPoint, HISTORY_CAP>,
     trail: RouteTrail,
-}
-
-impl Default for History {
-    fn default() -> Self {
-        Self {
-            points: [HistoryPoint::default(); HISTORY_CAP],
-            head: HISTORY_CAP - 1,
-            len: 0,
-            trail: RouteTrail::default(),
-        }
-    }
 }
 
 impl History {
     pub fn push(&mut self, p: HistoryPoint) {
-        self.head = (self.head + 1) % HISTORY_CAP;
-        self.points[self.head] = p;
-        self.len = (self.len + 1).min(HISTORY_CAP);
+        self.points.push(p);
         self.trail.push(p.pos);
     }
 
     pub fn clear(&mut self) {
-        self.len = 0;
+        self.points.clear();
         self.trail.clear();
     }
 
@@ -61,19 +46,16 @@ impl History {
     }
 
     pub fn len(&self) -> usize {
-        self.len
+        self.points.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.points.is_empty()
     }
 
     /// The point `k` steps before the newest (`k = 0`: newest).
     pub fn back(&self, k: usize) -> Option<&HistoryPoint> {
-        if k >= self.len {
-            return None;
-        }
-        Some(&self.points[(self.head + HISTORY_CAP - k) % HISTORY_CAP])
+        self.points.back(k)
     }
 
     pub fn latest(&self) -> Option<&HistoryPoint> {
@@ -82,7 +64,7 @@ impl History {
 
     /// Newest first.
     pub fn iter_back(&self) -> impl Iterator<Item = &HistoryPoint> + '_ {
-        (0..self.len).filter_map(move |k| self.back(k))
+        self.points.iter_back()
     }
 }
 

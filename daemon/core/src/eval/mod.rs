@@ -20,7 +20,7 @@ use crate::baselines::{
     fsm, idm,
 };
 use crate::data::{Window, windows};
-use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, follow_path, plan};
+use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, plan};
 use crate::frenet::Frenet;
 use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
@@ -433,11 +433,7 @@ pub fn evaluate_recording_with(
             now.vel.length(),
             &mut route_scratch,
         );
-        let path_cv = plan.modes().first().map(|m| {
-            let mut out = [DVec2::ZERO; T_F];
-            follow_path(&map.path(m.path).line, m.at, now, DEFAULT_LATERAL, &mut out);
-            out
-        });
+        let path_cv = plan.primary_trajectory(map, now, DEFAULT_LATERAL);
         if path_cv.is_none() {
             acc.path_cv_fallbacks += 1;
         }

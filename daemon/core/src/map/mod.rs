@@ -174,12 +174,15 @@ impl ReferencePath {
 
     /// The lanelet under arc length `s`, clamped to the first/last lanelet.
     pub fn lanelet_at(&self, s: f64) -> LaneletIdx {
-        let i = self
-            .lanelet_s
+        self.lanelets[self.lanelet_index_at(s)]
+    }
+
+    /// Position in [`Self::lanelets`] of [`Self::lanelet_at`]`(s)`.
+    pub fn lanelet_index_at(&self, s: f64) -> usize {
+        self.lanelet_s
             .iter()
             .position(|&(_, end)| s < end)
-            .unwrap_or(self.lanelets.len() - 1);
-        self.lanelets[i]
+            .unwrap_or(self.lanelets.len().saturating_sub(1))
     }
 
     /// First stop line at or after arc length `s`.

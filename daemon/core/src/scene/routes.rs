@@ -36,6 +36,7 @@ use glam::DVec2;
 use crate::data::{Recording, Track, TrackPoint};
 use crate::frenet::{Frenet, Polyline, wrap_angle};
 use crate::map::{Map, PathId};
+use crate::ring::Ring;
 
 /// Observations (including the current one) that route inference looks at: T_H, what the
 /// daemon keeps per vehicle.
@@ -59,22 +60,9 @@ const TRAIL_OFF_PATH_M: f64 = 3.0;
 /// [`TRAIL_CAP`] of them (a fixed ring; pushing never allocates). Built the same way from a
 /// recording's points ([`RouteTrail::of_track`]) and from the daemon's perception, one
 /// observation at a time ([`RouteTrail::push`]), so both see the same trail.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RouteTrail {
-    points: [DVec2; TRAIL_CAP],
-    /// Index of the newest position.
-    head: usize,
-    len: usize,
-}
-
-impl Default for RouteTrail {
-    fn default() -> Self {
-        Self {
-            points: [DVec2::ZERO; TRAIL_CAP],
-            head: TRAIL_CAP - 1,
-            len: 0,
-        }
-    }
+    points: Ring<DVec2, TRAIL_CAP>,
 }
 
 impl RouteTrail {
@@ -98,30 +86,28 @@ impl RouteTrail {
         if !pos.is_finite() {
             return;
         }
-        self.head = (self.head + 1) % TRAIL_CAP;
-        self.points[self.head] = pos;
-        self.len = (self.len + 1).min(TRAIL_CAP);
+        self.points.push(pos);
     }
 
     pub fn clear(&mut self) {
-        self.len = 0;
+        self.points.clear();
     }
 
     pub fn len(&self) -> usize {
-        self.len
+        self.points.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.points.is_empty()
     }
 
     pub fn newest(&self) -> Option<DVec2> {
-        (self.len > 0).then(|| self.points[self.head])
+        self.points.back(0).copied()
     }
 
     /// Newest first.
     pub fn iter_back(&self) -> impl Iterator<Item = DVec2> + '_ {
-        (0..self.len).map(move |k| self.points[(self.head + TRAIL_CAP - k) % TRAIL_CAP])
+        self.points.iter_back().copied()
     }
 
     /// How many trail positions, newest first, lie on `line` behind `now` (the current
@@ -638,16 +624,8 @@ pub fn same_route_ahead(
         return true;
     }
     let (a, b) = (map.path(driven), map.path(other));
-    let first = a
-        .lanelet_s
-        .iter()
-        .position(|&(_, end)| from_s < end)
-        .unwrap_or(a.lanelets.len().saturating_sub(1));
-    let Some(start) = a
-        .lanelets
-        .get(first)
-        .and_then(|l| b.lanelets.iter().position(|x| x == l))
-    else {
+    let first = a.lanelet_index_at(from_s);
+    let Some(start) = a.lanelets.get(first).and_then(|&l| b.lanelet_position(l)) else {
         return false;
     };
     let end_s = from_s + ahead_m.max(0.0);
@@ -674,13 +652,7 @@ fn same_future(map: &Map, a: &RouteCandidate, b: &RouteCandidate, horizon_m: f64
         return true;
     }
     let (pa, pb) = (map.path(a.path), map.path(b.path));
-    let index = |p: &crate::map::ReferencePath, s: f64| {
-        p.lanelet_s
-            .iter()
-            .position(|&(_, end)| s < end)
-            .unwrap_or(p.lanelets.len().saturating_sub(1))
-    };
-    let (mut ia, mut ib) = (index(pa, a.at.s), index(pb, b.at.s));
+    let (mut ia, mut ib) = (pa.lanelet_index_at(a.at.s), pb.lanelet_index_at(b.at.s));
     let end_s = a.at.s + horizon_m;
     loop {
         match (pa.lanelets.get(ia), pb.lanelets.get(ib)) {

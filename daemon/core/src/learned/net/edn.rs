@@ -118,16 +118,15 @@ impl Edn {
     /// increments when the model has one, then the linear fallback's increments when it has
     /// one (they too are fixed by the history alone).
     pub fn context_width(&self) -> usize {
-        self.hidden + self.skip_width() + self.linear.as_ref().map_or(0, |(l, _)| l.d_out)
+        self.hidden + self.skip_width() + self.linear_width()
     }
 
     fn skip_width(&self) -> usize {
         self.skip.as_ref().map_or(0, |l| l.d_out)
     }
 
-    /// The linear fallback's weight in the served increments (0 without one).
-    pub fn linear_blend(&self) -> f32 {
-        self.linear.as_ref().map_or(0.0, |(_, b)| *b)
+    fn linear_width(&self) -> usize {
+        self.linear.as_ref().map_or(0, |(l, _)| l.d_out)
     }
 
     /// The contexts of `rows` histories stored one after another (`[rows, T_H, EDN_IN]`), left
@@ -148,10 +147,7 @@ impl Edn {
         s.state.resize(rows * self.hidden, 0.0);
         self.encoder
             .run(histories, rows, T_H, &mut s.state, &mut s.gru);
-        let (skip_w, linear_w) = (
-            self.skip_width(),
-            self.context_width() - self.hidden - self.skip_width(),
-        );
+        let (skip_w, linear_w) = (self.skip_width(), self.linear_width());
         s.y1.resize(rows * skip_w, 0.0);
         if let Some(skip) = &self.skip {
             skip.forward(histories, rows, &mut s.y1);
