@@ -92,7 +92,13 @@ pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
                 );
             }
             let m = LearnedModel::load(dir).with_context(|| format!("model {}", dir.display()))?;
-            tracing::info!(model = %dir.display(), adapt = ?config.adapt, "model loaded");
+            let e = &m.config.edn;
+            let fallback = match (e.linear, e.linear_online) {
+                (false, _) => String::from("none"),
+                (true, false) => format!("fixed at {}", e.linear_blend),
+                (true, true) => format!("learned online from {}", e.linear_blend),
+            };
+            tracing::info!(model = %dir.display(), adapt = ?config.adapt, linear_fallback = %fallback, "model loaded");
             Some(Arc::new(m))
         }
         None => None,

@@ -6,11 +6,12 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use hatn::cli::replay::recording_offset_ns;
 use hatn::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::Trajectory;
 use hatn_core::data::{Recording, windows};
 use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor};
-use hatn_core::eval::{LearnedPredictor as _, assign_recording};
+use hatn_core::eval::{LearnedOutput, LearnedPredictor as _, assign_recording, future};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::learned::calibration::Calibration;
@@ -45,8 +46,9 @@ fn simulated_recording(seed: u64) -> (Arc<Map>, Recording) {
     (map, rec)
 }
 
-/// Feeds `rec` frame by frame through `engine` (stamps 0.1 s apart) and calls `check` with
-/// each frame number and the predictions served for it.
+/// Feeds `rec` frame by frame through `engine`, stamped as `hatn replay` stamps it (frame `f`
+/// at `f` × 0.1 s plus whole seconds), and calls `check` with each frame number and the
+/// predictions served for it.
 fn serve_frames<P: Predictor>(
     engine: &mut Engine<P>,
     rec: &Recording,
@@ -61,16 +63,49 @@ fn serve_frames<P: Predictor>(
         stamp_ns: 0,
         agents: [AgentState::default(); MAX_AGENTS],
     });
+    let offset_ns = recording_offset_ns(rec.first_frame(), 100_000_000);
     for f in rec.first_frame()..=rec.last_frame() {
         snap.len = 0;
         snap.seq = (f - rec.first_frame() + 1) as u64;
-        snap.stamp_ns = snap.seq * 100_000_000;
+        snap.stamp_ns = (offset_ns + f * 100_000_000) as u64;
         for (ti, p) in rec.at_frame(f) {
             assert!(snap.push(rec.tracks[ti].agent_state(p)));
         }
         engine.tick(&snap, &mut frame).expect("a valid snapshot");
         check(f, &frame);
     }
+}
+
+/// What `hatn eval --model --route inferred --stride STRIDE` predicts for every window of `rec`
+/// the model takes, in the order it scores them (frame by frame), keyed by (track id, frame).
+fn offline_predictions(
+    rec: &Recording,
+    routing: &mut Routing,
+    column: &mut ModelColumn,
+    stride: usize,
+) -> Vec<((u32, i64), LearnedOutput)> {
+    let mut by_time = windows(rec, stride);
+    by_time.sort_by_key(|w| (w.frame(rec), w.track));
+    let mut out = Vec::new();
+    let mut frame = None;
+    for w in by_time {
+        if frame != Some(w.frame(rec)) {
+            frame = Some(w.frame(rec));
+            column.begin_frame(w.frame(rec));
+        }
+        let Some(truth) = future(&rec.tracks[w.track], w) else {
+            continue;
+        };
+        let Some(scene) = build_scene(routing, w, &SceneConfig::default()) else {
+            continue;
+        };
+        let graph = SemanticGraph::from_scene(&scene, routing);
+        if let Some(o) = column.predict(routing, &scene, &graph, &truth) {
+            out.push(((rec.tracks[w.track].id, w.frame(rec)), o));
+        }
+    }
+    column.end_recording();
+    out
 }
 
 fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
@@ -235,18 +270,8 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
     let mut offline: HashMap<(u32, i64), Trajectory> = HashMap::new();
     let mut routing = Routing::inferred(&map, rec);
     let mut column = ModelColumn::new(&model);
-    let mut keys = Vec::new();
-    for w in windows(rec, 5) {
-        let Some(scene) = build_scene(&mut routing, w, &SceneConfig::default()) else {
-            continue;
-        };
-        let graph = SemanticGraph::from_scene(&scene, &routing);
-        if column.push(&routing, &scene, &graph) {
-            keys.push((rec.tracks[w.track].id, w.frame(rec)));
-        }
-    }
-    for (k, o) in keys.into_iter().zip(column.flush().expect("predicting")) {
-        offline.insert(k, o.trajectory);
+    for (key, o) in offline_predictions(rec, &mut routing, &mut column, 5) {
+        offline.insert(key, o.trajectory);
     }
     assert!(offline.len() > 20, "only {} offline samples", offline.len());
 
@@ -272,4 +297,79 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
         "served and offline trajectories differ by {worst} m"
     );
     eprintln!("{compared} windows compared, worst difference {worst:.2e} m");
+}
+
+/// The built-in model with a linear fallback fitted on `rec` and its weight learned online,
+/// from a prior weak enough to move within one short recording.
+fn builtin_with_online_fallback(map: &Map, rec: &Recording) -> LearnedModel {
+    use hatn_core::learned::HatnConfig;
+    use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
+    use hatn_core::learned::weights::WeightFile;
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/sim-intersection");
+    let mut config = HatnConfig::load(&dir.join(CONFIG_FILE)).expect("the built-in config");
+    config.edn.linear = true;
+    config.edn.linear_blend = 0.375;
+    config.edn.linear_online = true;
+    config.edn.linear_prior_m = 2.0;
+    let mut weights = WeightFile::load(&dir.join(WEIGHTS_FILE)).expect("the built-in weights");
+    let rows = hatn_model::Dataset::build(
+        map,
+        std::slice::from_ref(rec),
+        5,
+        &SceneConfig::default(),
+        |_| {},
+    )
+    .0;
+    let (weight, bias) = hatn_model::train::fit_linear(&rows).expect("fitting the fallback");
+    hatn_model::model::insert_linear(&mut weights, weight, bias);
+    LearnedModel::from_weights(config, weights).expect("the model with its fallback")
+}
+
+/// With the linear fallback's weight learned online (`learned::fallback`), the engine keeps
+/// the same predictions for evidence as offline evaluation, folds them at the same instants,
+/// and so serves every window what `hatn eval --route inferred` predicts, with a weight that
+/// has moved off its prior; both end on the same weight.
+#[test]
+fn the_engine_learns_the_fallback_weight_as_offline_evaluation_does() {
+    let (map, rec) = simulated_recording(23);
+    let model = Arc::new(builtin_with_online_fallback(&map, &rec));
+    let prior = model.config.edn.linear_blend as f32;
+
+    let mut routing = Routing::inferred(&map, &rec);
+    let mut column = ModelColumn::new(&model);
+    let predictions = offline_predictions(&rec, &mut routing, &mut column, 10);
+    let moved = predictions
+        .iter()
+        .filter_map(|(_, o)| o.fallback_weight)
+        .filter(|w| (w - prior).abs() > 0.01)
+        .count();
+    assert!(
+        moved > 20,
+        "the weight moved off its prior for {moved} samples only"
+    );
+    let offline: HashMap<(u32, i64), Trajectory> = predictions
+        .into_iter()
+        .map(|(k, o)| (k, o.trajectory))
+        .collect();
+
+    let config = EngineConfig {
+        threads: 2,
+        parallel_min_agents: 2,
+        ..EngineConfig::default()
+    };
+    let predictor = HatnPredictor::new(model.clone(), PathCv::default());
+    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let worst = worst_difference(&mut engine, &rec, &offline, |_, _, _| {});
+    assert!(
+        worst < 5e-4,
+        "served and offline trajectories differ by {worst} m"
+    );
+    let (online, offline) = (
+        engine.predictor().fallback_weight().expect("a fallback"),
+        column.fallback_weight().expect("a fallback"),
+    );
+    assert!(
+        (online - offline).abs() < 1e-4,
+        "hatnd ends on weight {online}, offline evaluation on {offline}"
+    );
 }

@@ -46,9 +46,10 @@ use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::frenet::Frenet;
 use crate::learned::LearnedModel;
 use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
+use crate::learned::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_tick};
 use crate::learned::features::{EDN_IN, sgn_input_into};
 use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
-use crate::learned::net::{DecodeRow, Scratch, SgnOutput, Work, ns_since};
+use crate::learned::net::{DecodeRow, FallbackServing, Scratch, SgnOutput, Work, ns_since};
 use crate::map::Map;
 use crate::scene::routes::{RouteTrail, TrackPath, infer_path_at_with, project_onto};
 use crate::scene::{Routing, SceneBuffers, SceneConfig, SemanticGraph, build_scene_with};
@@ -84,6 +85,11 @@ pub struct HatnPredictor {
     prepare_work: PrepareWork,
     /// ...and inferring routes (on both threads), ns.
     routes_ns: AtomicU64,
+    /// The linear fallback's weight learned online (`edn.linear_online`), this tick's serving
+    /// of it, and the last tick's stamp (which ticks keep predictions for evidence).
+    online: Option<OnlineWeight>,
+    serving: FallbackServing,
+    last_stamp_ns: Option<u64>,
 }
 
 /// One track's route as one part of the tick inferred it: (track index, route).
@@ -123,6 +129,73 @@ pub struct SlotScratch {
     /// Whether the buffers were sized for a large scene (the first time the model served the
     /// slot; slots the model never serves stay small).
     sized: bool,
+    /// Predictions kept for the online fallback weight until their 3 s are observed, and the
+    /// evidence of those completed this tick (gathered by `finish_tick`).
+    owed: [Option<Kept>; KEPT_PREDICTIONS],
+    settled: Evidence,
+}
+
+/// Predictions kept per vehicle: one a second, each for 3 s.
+const KEPT_PREDICTIONS: usize = 4;
+
+/// Mode 0 of one prediction as the EDN alone and the fallback alone would serve it.
+#[derive(Debug, Clone, Copy)]
+struct Kept {
+    stamp_ns: u64,
+    learned: crate::Trajectory,
+    linear: crate::Trajectory,
+    /// The weight it was served with.
+    weight: f32,
+}
+
+impl SlotScratch {
+    /// Moves the evidence of every kept prediction whose 3 s `agent` has now been seen into
+    /// `settled`; drops those that can no longer complete (a step was not observed).
+    fn settle(&mut self, agent: &TrackedAgent, now_ns: u64) {
+        for slot in &mut self.owed {
+            let Some(kept) = slot else { continue };
+            let horizon_ns = kept.stamp_ns + (T_F as f64 * FRAME_NS) as u64;
+            if now_ns + ((FRAME_NS / 2.0) as u64) < horizon_ns {
+                continue;
+            }
+            let mut observed = [glam::DVec2::ZERO; T_F];
+            let mut seen = [false; T_F];
+            for h in agent.history.iter_back() {
+                if h.stamp_ns <= kept.stamp_ns {
+                    break;
+                }
+                let k = ((h.stamp_ns - kept.stamp_ns) as f64 / FRAME_NS).round() as usize;
+                if (1..=T_F).contains(&k) {
+                    observed[k - 1] = h.pos;
+                    seen[k - 1] = true;
+                }
+            }
+            if seen.iter().all(|s| *s) {
+                self.settled
+                    .add(&kept.learned, &kept.linear, kept.weight, &observed);
+            }
+            *slot = None;
+        }
+    }
+
+    /// Keeps a prediction made at `stamp_ns` (in place of the oldest when all are taken).
+    fn keep(&mut self, stamp_ns: u64, [learned, linear]: [crate::Trajectory; 2], weight: f32) {
+        let at = self
+            .owed
+            .iter()
+            .position(Option::is_none)
+            .unwrap_or_else(|| {
+                (0..KEPT_PREDICTIONS)
+                    .min_by_key(|&i| self.owed[i].map_or(0, |k| k.stamp_ns))
+                    .unwrap_or(0)
+            });
+        self.owed[at] = Some(Kept {
+            stamp_ns,
+            learned,
+            linear,
+            weight,
+        });
+    }
 }
 
 impl SlotScratch {
@@ -183,6 +256,9 @@ impl HatnPredictor {
             }),
             prepare_work: PrepareWork::default(),
             routes_ns: AtomicU64::new(0),
+            online: OnlineWeightConfig::of(&model.config.edn).map(OnlineWeight::new),
+            serving: FallbackServing::default(),
+            last_stamp_ns: None,
             model,
         }
     }
@@ -202,6 +278,17 @@ impl HatnPredictor {
     }
 
     /// What `prepare` did since the predictor was made.
+    /// The linear fallback's weight served now (`None`: the model has no fallback).
+    pub fn fallback_weight(&self) -> Option<f32> {
+        if !self.model.edn.has_fallback() {
+            return None;
+        }
+        Some(self.online.as_ref().map_or(
+            self.model.config.edn.linear_blend as f32,
+            OnlineWeight::weight,
+        ))
+    }
+
     pub fn prepare_work(&self) -> PrepareWork {
         PrepareWork {
             routes_ns: self.routes_ns.load(Ordering::Relaxed),
@@ -304,6 +391,7 @@ impl HatnPredictor {
         scratch.graph.fill_from_scene(&scene, &routing);
         scratch.net.work.scene_ns += ns_since(t_scene);
         let mut modes = ModeSet::default();
+        scratch.net.fallback = self.serving;
         let (buf, net, graph) = (&mut scratch.modes, &mut scratch.net, &scratch.graph);
         // A slot has adaptation state only when adaptation is on.
         let adapting = scratch
@@ -322,6 +410,10 @@ impl HatnPredictor {
         );
         // Also lets go of the scene's routes, so the next tick refills their projections.
         scratch.scene.recycle(scene);
+        if served && let Some(unblended) = modes.unblended {
+            let weight = self.serving.weight.unwrap_or(0.0);
+            scratch.keep(stamp_ns, unblended, weight);
+        }
         served.then_some(modes)
     }
 }
@@ -343,6 +435,7 @@ impl Predictor for HatnPredictor {
         if let Some(a) = state.adaptation.as_mut() {
             a.reset();
         }
+        state.owed = [None; KEPT_PREDICTIONS];
     }
 
     fn prepare(&mut self, view: &TickView<'_>) {
@@ -372,6 +465,12 @@ impl Predictor for HatnPredictor {
             self.trails.push(*view.track(a).history.trail());
             self.track_of[a] = ti;
         }
+        let evidence = is_evidence_tick(self.last_stamp_ns, view.stamp_ns);
+        self.last_stamp_ns = Some(view.stamp_ns);
+        self.serving = FallbackServing {
+            weight: self.online.as_ref().map(OnlineWeight::weight),
+            keep_unblended: evidence && self.online.is_some(),
+        };
         let w = &mut self.prepare_work;
         w.ticks += 1;
         w.recording_ns += ns_since(t0);
@@ -437,6 +536,17 @@ impl Predictor for HatnPredictor {
         }
     }
 
+    fn finish_tick(&mut self, states: &mut [SlotScratch]) {
+        let Some(online) = self.online.as_mut() else {
+            return;
+        };
+        let mut settled = Evidence::default();
+        for s in states {
+            settled.merge(&std::mem::take(&mut s.settled));
+        }
+        online.fold(&settled);
+    }
+
     fn predict(
         &self,
         view: &TickView<'_>,
@@ -444,6 +554,9 @@ impl Predictor for HatnPredictor {
         scratch: &mut SlotScratch,
         out: &mut AgentPrediction,
     ) {
+        if self.online.is_some() {
+            scratch.settle(view.track(agent), view.stamp_ns);
+        }
         let served = view
             .map
             .and_then(|map| self.serve(map, agent, view.stamp_ns, scratch));

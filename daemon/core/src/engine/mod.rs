@@ -303,6 +303,7 @@ impl<P: Predictor> Engine<P> {
                 predict_range(predictor, &view, m.saturating_sub(1)..m, states, outs);
             }
         }
+        self.predictor.finish_tick(&mut self.states);
         let t3 = Instant::now();
 
         self.stats.ticks += 1;

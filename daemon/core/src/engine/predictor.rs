@@ -82,6 +82,10 @@ pub trait Predictor: Send + Sync {
         state: &mut Self::TrackState,
         out: &mut AgentPrediction,
     );
+
+    /// After every [`Predictor::predict`] of a tick, on one thread: gathers what the tracks'
+    /// states learned this tick (every slot, in slot order). Must not allocate.
+    fn finish_tick(&mut self, _states: &mut [Self::TrackState]) {}
 }
 
 /// Where the constant-velocity predictor takes its velocity from.

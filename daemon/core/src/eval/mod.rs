@@ -162,15 +162,24 @@ fn bump(h: &mut Vec<usize>, i: usize) {
     h[i] += 1;
 }
 
-/// A learned predictor scored as the `hatn` column. It lives in the model crate (which depends
-/// on this one), so the protocol reaches it through this trait; samples are queued and predicted
-/// in batches per recording.
+/// A learned predictor scored as the `hatn` column, fed one recording's samples in time order
+/// (frame by frame), as hatnd sees them.
 pub trait LearnedPredictor {
-    /// Queues one sample: its scene and graph, built on the routes the methods see. `false` when
-    /// the model cannot take this sample (it is then scored as constant velocity and counted).
-    fn push(&mut self, routing: &Routing, scene: &EgoScene, graph: &SemanticGraph) -> bool;
-    /// The predictions of every queued sample, in order, emptying the queue.
-    fn flush(&mut self) -> anyhow::Result<Vec<LearnedOutput>>;
+    /// The next samples are of `frame` (called once per frame, frames increasing, before them).
+    fn begin_frame(&mut self, frame: i64);
+    /// Predicts one sample from its scene and graph, built on the routes the methods see;
+    /// `None` when the model cannot take it (it is then scored as hatnd's fallback). `future`:
+    /// the positions the vehicle then drove, for what the predictor learns online from the
+    /// scene (`learned::fallback`), never for the prediction itself.
+    fn predict(
+        &mut self,
+        routing: &Routing,
+        scene: &EgoScene,
+        graph: &SemanticGraph,
+        future: &Trajectory,
+    ) -> Option<LearnedOutput>;
+    /// The recording is over: whatever it still owes what is learned online is settled.
+    fn end_recording(&mut self);
 }
 
 /// What a learned predictor says about one sample.
@@ -185,6 +194,8 @@ pub struct LearnedOutput {
     pub alternatives: Vec<Trajectory>,
     /// Every served mode's route and probability, mode 0 first.
     pub routes: Vec<(PathId, f64)>,
+    /// The linear fallback's weight this sample was served with (`None`: no fallback).
+    pub fallback_weight: Option<f32>,
 }
 
 /// Final error over which a prediction misses, metres (the usual 2 m of miss rates).
@@ -266,6 +277,9 @@ pub struct IntentionStats {
     pub goal_abs_err_sum: f64,
     /// Samples the model could not take (scored as path_cv, what hatnd serves then).
     pub fallbacks: usize,
+    /// Over scored samples served with a linear fallback: how many, and their weights' sum.
+    pub fallback_weighted: usize,
+    pub fallback_weight_sum: f64,
 }
 
 impl IntentionStats {
@@ -276,6 +290,12 @@ impl IntentionStats {
     pub fn accuracy_with_choice(&self) -> Option<f64> {
         (self.labelled_with_choice > 0)
             .then(|| self.right_with_choice as f64 / self.labelled_with_choice as f64)
+    }
+
+    /// The linear fallback's mean served weight.
+    pub fn fallback_weight_mean(&self) -> Option<f64> {
+        (self.fallback_weighted > 0)
+            .then(|| self.fallback_weight_sum / self.fallback_weighted as f64)
     }
 
     pub fn goal_ade_m(&self) -> Option<f64> {
@@ -382,8 +402,8 @@ impl Driven {
     }
 }
 
-/// A sample queued for the learned predictor, scored when its batch comes back.
-struct Pending {
+/// What scoring a learned prediction needs of its sample.
+struct Scored {
     driven: Option<Driven>,
     truth: Trajectory,
     label: Option<usize>,
@@ -393,7 +413,9 @@ struct Pending {
 
 /// [`evaluate_recording`] with a learned predictor as the `hatn` column (and its intention
 /// scores): where it cannot predict (no route, or it refuses the sample) it is scored as
-/// `path_cv`, hatnd's fallback.
+/// `path_cv`, hatnd's fallback. Samples go through in time order, frame by frame, as hatnd
+/// serves them; with inferred routes the learned predictor also sees, unscored, the vehicles
+/// the recording assigns no path (hatnd serves them too, and learns from them online).
 pub fn evaluate_recording_with(
     routing: &mut Routing,
     assigned: &[Option<(PathId, Vec<Frenet>)>],
@@ -402,20 +424,37 @@ pub fn evaluate_recording_with(
     cfg: &EvalConfig,
     acc: &mut EvalAccumulator,
 ) -> anyhow::Result<()> {
-    let mut pending: Vec<Pending> = Vec::new();
     let rec = routing.rec;
     let map = routing.map;
     let mut route_scratch = RouteInference::default();
     let ridge_path = ridge.map(RidgeModels::ridge_path);
-    for w in windows(rec, cfg.stride) {
+    let mut by_time = windows(rec, cfg.stride);
+    by_time.sort_by_key(|w| (w.frame(rec), w.track));
+    let mut frame = None;
+    for w in by_time {
+        if let Some(model) = learned.as_deref_mut()
+            && frame != Some(w.frame(rec))
+        {
+            frame = Some(w.frame(rec));
+            model.begin_frame(w.frame(rec));
+        }
+        let track = &rec.tracks[w.track];
         let Some((oracle_path, oracle_frenet)) = assigned.get(w.track).and_then(|a| a.as_ref())
         else {
             acc.skipped_unassigned += 1;
+            if let Some(model) = learned.as_deref_mut()
+                && routing.mode() == RouteMode::Inferred
+                && let Some(truth) = future(track, w)
+                && let Some(scene) = build_scene(routing, w, &cfg.scene)
+            {
+                let graph = SemanticGraph::from_scene(&scene, routing);
+                let _ = model.predict(routing, &scene, &graph, &truth);
+            }
             continue;
         };
-        let track = &rec.tracks[w.track];
-        let truth = future(track, w);
-        let Some(truth) = truth else { continue };
+        let Some(truth) = future(track, w) else {
+            continue;
+        };
         acc.samples += 1;
         let driven = Driven::of(*oracle_path, oracle_frenet, w);
         let cv = constant_velocity_observed(track, w.current);
@@ -494,81 +533,86 @@ pub fn evaluate_recording_with(
             acc.add(Method::RidgePath, &p, &truth);
         }
         if let Some(model) = learned.as_deref_mut() {
-            if model.push(routing, &scene, &graph) {
-                pending.push(Pending {
-                    driven,
-                    truth,
-                    label: graph.label.map(|l| l.node),
-                    has_choice: graph
-                        .nodes
-                        .iter()
-                        .skip(1)
-                        .any(|n| !matches!(n.rear, crate::scene::Boundary::Static(..))),
-                    goal: graph.goal.first().copied().flatten(),
-                });
-            } else {
-                acc.add(Method::Hatn, &served_fallback, &truth);
-                acc.add(Method::HatnMin3, &served_fallback, &truth);
-                acc.intention.fallbacks += 1;
-                if let Some(d) = driven {
-                    let served = plan.modes().iter().any(|m| d.followed_by(map, m.path));
-                    acc.routes.in_served_modes += usize::from(served);
+            match model.predict(routing, &scene, &graph, &truth) {
+                Some(o) => {
+                    let sample = Scored {
+                        driven,
+                        truth,
+                        label: graph.label.map(|l| l.node),
+                        has_choice: graph
+                            .nodes
+                            .iter()
+                            .skip(1)
+                            .any(|n| !matches!(n.rear, crate::scene::Boundary::Static(..))),
+                        goal: graph.goal.first().copied().flatten(),
+                    };
+                    score_learned(acc, map, &sample, &o);
+                }
+                None => {
+                    acc.add(Method::Hatn, &served_fallback, &truth);
+                    acc.add(Method::HatnMin3, &served_fallback, &truth);
+                    acc.intention.fallbacks += 1;
+                    if let Some(d) = driven {
+                        let served = plan.modes().iter().any(|m| d.followed_by(map, m.path));
+                        acc.routes.in_served_modes += usize::from(served);
+                    }
                 }
             }
         }
     }
     if let Some(model) = learned {
-        let outs = model.flush()?;
-        anyhow::ensure!(
-            outs.len() == pending.len(),
-            "the learned predictor answered {} of {} samples",
-            outs.len(),
-            pending.len()
-        );
-        for (p, o) in pending.iter().zip(&outs) {
-            acc.add(Method::Hatn, &o.trajectory, &p.truth);
-            let best = std::iter::once(&o.trajectory)
-                .chain(&o.alternatives)
-                .min_by(|a, b| ade(a, &p.truth).total_cmp(&ade(b, &p.truth)))
-                .unwrap_or(&o.trajectory);
-            acc.add(Method::HatnMin3, best, &p.truth);
-            let fde = |t: &Trajectory| (t[T_F - 1] - p.truth[T_F - 1]).length();
-            let all = || std::iter::once(&o.trajectory).chain(&o.alternatives);
-            let m = &mut acc.modes;
-            m.samples += 1;
-            m.min_ade_sum += all()
-                .map(|t| ade(t, &p.truth))
-                .fold(f64::INFINITY, f64::min);
-            let min_fde = all().map(fde).fold(f64::INFINITY, f64::min);
-            m.min_fde_sum += min_fde;
-            m.misses_mode0 += usize::from(fde(&o.trajectory) > MISS_M);
-            m.misses_best += usize::from(min_fde > MISS_M);
-            if let Some(d) = p.driven {
-                let on_driven: f64 = o
-                    .routes
-                    .iter()
-                    .filter(|(path, _)| d.followed_by(map, *path))
-                    .map(|(_, prob)| prob)
-                    .sum();
-                m.route_nll_sum -= on_driven.max(ROUTE_PROBABILITY_FLOOR).ln();
-                acc.routes.in_served_modes += usize::from(on_driven > 0.0);
-            }
-            let st = &mut acc.intention;
-            if let Some(l) = p.label {
-                st.labelled += 1;
-                st.right += usize::from(o.insertion == l);
-                if p.has_choice {
-                    st.labelled_with_choice += 1;
-                    st.right_with_choice += usize::from(o.insertion == l);
-                }
-            }
-            if let Some(g) = p.goal {
-                st.goals += 1;
-                st.goal_abs_err_sum += (o.goal_m - g).abs();
-            }
-        }
+        model.end_recording();
     }
     Ok(())
+}
+
+/// Scores one learned prediction: the `hatn` and `hatn_min3` columns, the modes' metrics, and
+/// the intention's.
+fn score_learned(acc: &mut EvalAccumulator, map: &Map, p: &Scored, o: &LearnedOutput) {
+    acc.add(Method::Hatn, &o.trajectory, &p.truth);
+    let best = std::iter::once(&o.trajectory)
+        .chain(&o.alternatives)
+        .min_by(|a, b| ade(a, &p.truth).total_cmp(&ade(b, &p.truth)))
+        .unwrap_or(&o.trajectory);
+    acc.add(Method::HatnMin3, best, &p.truth);
+    let fde = |t: &Trajectory| (t[T_F - 1] - p.truth[T_F - 1]).length();
+    let all = || std::iter::once(&o.trajectory).chain(&o.alternatives);
+    let m = &mut acc.modes;
+    m.samples += 1;
+    m.min_ade_sum += all()
+        .map(|t| ade(t, &p.truth))
+        .fold(f64::INFINITY, f64::min);
+    let min_fde = all().map(fde).fold(f64::INFINITY, f64::min);
+    m.min_fde_sum += min_fde;
+    m.misses_mode0 += usize::from(fde(&o.trajectory) > MISS_M);
+    m.misses_best += usize::from(min_fde > MISS_M);
+    if let Some(d) = p.driven {
+        let on_driven: f64 = o
+            .routes
+            .iter()
+            .filter(|(path, _)| d.followed_by(map, *path))
+            .map(|(_, prob)| prob)
+            .sum();
+        m.route_nll_sum -= on_driven.max(ROUTE_PROBABILITY_FLOOR).ln();
+        acc.routes.in_served_modes += usize::from(on_driven > 0.0);
+    }
+    let st = &mut acc.intention;
+    if let Some(w) = o.fallback_weight {
+        st.fallback_weighted += 1;
+        st.fallback_weight_sum += f64::from(w);
+    }
+    if let Some(l) = p.label {
+        st.labelled += 1;
+        st.right += usize::from(o.insertion == l);
+        if p.has_choice {
+            st.labelled_with_choice += 1;
+            st.right_with_choice += usize::from(o.insertion == l);
+        }
+    }
+    if let Some(g) = p.goal {
+        st.goals += 1;
+        st.goal_abs_err_sum += (o.goal_m - g).abs();
+    }
 }
 
 /// The T_F recorded future positions of a window.

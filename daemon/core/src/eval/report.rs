@@ -32,6 +32,8 @@ pub struct EvalReport {
     /// Insertion accuracy over the graphs with a choice (a candidate beyond the ego's own DIA).
     pub insertion_accuracy_with_choice: Option<f64>,
     pub goal_ade_m: Option<f64>,
+    /// The linear fallback's mean served weight over the scored samples (`learned::fallback`).
+    pub fallback_weight_mean: Option<f64>,
     /// Samples the learned model could not take (scored as path_cv in its column).
     pub model_fallbacks: usize,
     /// How the linear baselines were fitted, when they were.
@@ -106,6 +108,7 @@ impl EvalReport {
             insertion_accuracy: acc.intention.accuracy(),
             insertion_accuracy_with_choice: acc.intention.accuracy_with_choice(),
             goal_ade_m: acc.intention.goal_ade_m(),
+            fallback_weight_mean: acc.intention.fallback_weight_mean(),
             model_fallbacks: acc.intention.fallbacks,
             ridge: ridge.map(RidgeInfo::of),
         }
@@ -225,6 +228,12 @@ impl EvalReport {
             opt(self.insertion_accuracy_with_choice, ""),
             opt(self.goal_ade_m, " m")
         );
+        if let Some(w) = self.fallback_weight_mean {
+            let _ = writeln!(
+                out,
+                "HATN: linear fallback served at a mean weight of {w:.3}"
+            );
+        }
         if self.methods.last().is_some_and(Option::is_some) {
             let _ = writeln!(
                 out,
@@ -317,6 +326,7 @@ impl EvalReport {
             "insertion_accuracy": self.insertion_accuracy,
             "insertion_accuracy_with_choice": self.insertion_accuracy_with_choice,
             "goal_ade_m": self.goal_ade_m,
+            "fallback_weight_mean": self.fallback_weight_mean,
             "model_fallbacks": self.model_fallbacks,
             "graphs": {
                 "node_histogram": g.node_histogram,

@@ -118,6 +118,28 @@ pub struct EdnConfig {
     /// EDN's increments exactly).
     #[serde(default)]
     pub linear_blend: f64,
+    /// With `linear`: the served weight is learned online from the scene, starting from
+    /// `linear_blend` (`learned::fallback`: each second's predictions, once their 3 s are
+    /// observed, say which blend would have served them best). False: `linear_blend` always,
+    /// and what a config without the key means.
+    #[serde(default)]
+    pub linear_online: bool,
+    /// With `linear_online`: the weight of `linear_blend` against the evidence, in its units
+    /// (metres: squared distances between the EDN's and the fallback's predictions, each
+    /// divided by the distance the served one missed by).
+    #[serde(default = "default_linear_prior_m")]
+    pub linear_prior_m: f64,
+    /// With `linear_online`: evidence this many seconds old counts half.
+    #[serde(default = "default_linear_half_life_s")]
+    pub linear_half_life_s: f64,
+}
+
+fn default_linear_prior_m() -> f64 {
+    250.0
+}
+
+fn default_linear_half_life_s() -> f64 {
+    600.0
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -176,6 +198,9 @@ impl Default for HatnConfig {
                 skip_gain: true,
                 linear: true,
                 linear_blend: 0.375,
+                linear_online: true,
+                linear_prior_m: default_linear_prior_m(),
+                linear_half_life_s: default_linear_half_life_s(),
             },
             train: TrainConfig {
                 seed: 1,
@@ -240,6 +265,14 @@ impl HatnConfig {
         anyhow::ensure!(
             (0.0..=1.0).contains(&self.edn.linear_blend),
             "edn.linear_blend must be within [0, 1]"
+        );
+        anyhow::ensure!(
+            self.edn.linear_prior_m.is_finite() && self.edn.linear_prior_m > 0.0,
+            "edn.linear_prior_m must be positive"
+        );
+        anyhow::ensure!(
+            self.edn.linear_half_life_s > 0.0,
+            "edn.linear_half_life_s must be positive"
         );
         anyhow::ensure!(self.train.batch > 0, "train.batch must be positive");
         Ok(())

@@ -10,7 +10,10 @@ use crate::scene::{EgoScene, Routing, SceneConfig, SemanticGraph, build_scene};
 
 use glam::DVec2;
 
+use std::collections::VecDeque;
+
 use super::adapt::{MekfConfig, Replay, Update, VehicleAdaptation};
+use super::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_frame};
 use super::features::decode;
 use super::modes::Adapting;
 use crate::Trajectory;
@@ -18,7 +21,7 @@ use hatn_types::T_F;
 
 use super::model::LearnedModel;
 use super::modes::{ModeBuffers, ModeSet, scene_modes};
-use super::net::Scratch;
+use super::net::{FallbackServing, Scratch};
 use hatn_types::T_H;
 
 pub struct ModelColumn<'a> {
@@ -26,7 +29,12 @@ pub struct ModelColumn<'a> {
     scratch: Scratch,
     routes: ModeBuffers,
     modes: ModeSet,
-    out: Vec<LearnedOutput>,
+    /// The fallback's weight learned online (`edn.linear_online`), carried from one recording
+    /// to the next as one hatnd carries it through a replay of them.
+    online: Option<OnlineWeight>,
+    frame: i64,
+    /// Evidence of the predictions kept at evidence frames, by the frame that completes them.
+    owed: VecDeque<(i64, Evidence)>,
 }
 
 impl<'a> ModelColumn<'a> {
@@ -36,13 +44,55 @@ impl<'a> ModelColumn<'a> {
             scratch: Scratch::default(),
             routes: ModeBuffers::default(),
             modes: ModeSet::default(),
-            out: Vec::new(),
+            online: OnlineWeightConfig::of(&model.config.edn).map(OnlineWeight::new),
+            frame: i64::MIN,
+            owed: VecDeque::new(),
+        }
+    }
+
+    /// The linear fallback's weight it serves now (`None`: the model has no fallback).
+    pub fn fallback_weight(&self) -> Option<f32> {
+        self.model.edn.has_fallback().then(|| {
+            self.online.as_ref().map_or(
+                self.model.config.edn.linear_blend as f32,
+                OnlineWeight::weight,
+            )
+        })
+    }
+
+    /// Folds the evidence completed before `frame` (hatnd folds a prediction's evidence after
+    /// the tick that observes its last step).
+    fn settle(&mut self, before: Option<i64>) {
+        let Some(online) = self.online.as_mut() else {
+            return;
+        };
+        while let Some((done, _)) = self.owed.front()
+            && before.is_none_or(|f| *done < f)
+        {
+            if let Some((_, e)) = self.owed.pop_front() {
+                online.fold(&e);
+            }
         }
     }
 }
 
 impl LearnedPredictor for ModelColumn<'_> {
-    fn push(&mut self, routing: &Routing, scene: &EgoScene, graph: &SemanticGraph) -> bool {
+    fn begin_frame(&mut self, frame: i64) {
+        self.frame = frame;
+        self.settle(Some(frame));
+        self.scratch.fallback = FallbackServing {
+            weight: self.online.as_ref().map(OnlineWeight::weight),
+            keep_unblended: self.online.is_some() && is_evidence_frame(frame),
+        };
+    }
+
+    fn predict(
+        &mut self,
+        routing: &Routing,
+        scene: &EgoScene,
+        graph: &SemanticGraph,
+        future: &Trajectory,
+    ) -> Option<LearnedOutput> {
         let (model, routes, scratch) = (self.model, &mut self.routes, &mut self.scratch);
         if !scene_modes(
             model,
@@ -54,10 +104,26 @@ impl LearnedPredictor for ModelColumn<'_> {
             scratch,
             &mut self.modes,
         ) {
-            return false;
+            return None;
+        }
+        if let Some([learned, linear]) = &self.modes.unblended {
+            let weight = self.scratch.fallback.weight.unwrap_or(0.0);
+            let done = self.frame + T_F as i64;
+            if self.owed.back().is_none_or(|(d, _)| *d != done) {
+                self.owed.push_back((done, Evidence::default()));
+            }
+            if let Some((_, e)) = self.owed.back_mut() {
+                e.add(learned, linear, weight, future);
+            }
         }
         let modes = self.modes.modes();
-        self.out.push(LearnedOutput {
+        let fallback_weight = model.edn.has_fallback().then(|| {
+            self.scratch
+                .fallback
+                .weight
+                .unwrap_or(model.config.edn.linear_blend as f32)
+        });
+        Some(LearnedOutput {
             trajectory: modes[0].trajectory,
             insertion: self.modes.intention.insertion_argmax(),
             goal_m: f64::from(self.modes.intention.goal_mean_m()),
@@ -66,12 +132,12 @@ impl LearnedPredictor for ModelColumn<'_> {
                 .iter()
                 .map(|m| (m.path, f64::from(m.probability)))
                 .collect(),
-        });
-        true
+            fallback_weight,
+        })
     }
 
-    fn flush(&mut self) -> anyhow::Result<Vec<LearnedOutput>> {
-        Ok(std::mem::take(&mut self.out))
+    fn end_recording(&mut self) {
+        self.settle(None);
     }
 }
 

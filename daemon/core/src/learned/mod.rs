@@ -7,6 +7,7 @@ pub mod adapt;
 pub mod calibration;
 pub mod config;
 pub mod eval;
+pub mod fallback;
 pub mod features;
 mod kernels;
 pub mod model;

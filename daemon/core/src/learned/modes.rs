@@ -60,6 +60,9 @@ pub struct ModeSet {
     pub n: usize,
     pub modes: [LearnedMode; MAX_MODES],
     pub intention: SgnOutput,
+    /// Mode 0 as the EDN alone and as the linear fallback alone would serve it, when the
+    /// scratch asked for them (`FallbackServing::keep_unblended`) and the model has a fallback.
+    pub unblended: Option<[Trajectory; 2]>,
 }
 
 impl ModeSet {
@@ -223,6 +226,11 @@ pub fn learned_modes(
         mode.goal_m = goals[m];
         mode.trajectory = decode(&x.map.path(path).line, now, &inc[m]);
     }
+    out.unblended = (s.fallback.keep_unblended && model.edn.has_fallback()).then(|| {
+        let line = &x.map.path(starts[0].0).line;
+        let now = starts[0].1;
+        s.unblended.0.map(|inc| decode(line, now, &inc))
+    });
     let sum: f32 = out.modes().iter().map(|m| m.probability).sum();
     if sum > 0.0 {
         out.modes[..out.n]

@@ -37,9 +37,14 @@ pub struct EvalArgs {
     #[arg(long, requires = "model")]
     pub adapt: bool,
     /// With --model: serve with this weight of the model's linear fallback instead of its
-    /// config's `edn.linear_blend` (0 to 1; the model must have one: `hatn fit-linear`).
+    /// config's `edn.linear_blend` (0 to 1; the model must have one: `hatn fit-linear`); with
+    /// the weight learned online, where it starts.
     #[arg(long, requires = "model", value_name = "W")]
     pub linear_blend: Option<f64>,
+    /// With --model: learn the fallback's weight online from the recordings (`true`) or serve
+    /// `edn.linear_blend` throughout (`false`), instead of the config's `edn.linear_online`.
+    #[arg(long, requires = "model", value_name = "BOOL")]
+    pub linear_online: Option<bool>,
     #[command(flatten)]
     pub mekf: crate::cli::MekfArgs,
     /// With --model: instead of scoring, time the model per batch of 8, 32, 64 and 128
@@ -86,6 +91,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
                 if let Some(w) = args.linear_blend {
                     c.edn.linear_blend = w;
                 }
+                if let Some(on) = args.linear_online {
+                    c.edn.linear_online = on;
+                }
             })
             .with_context(|| format!("loading --model {}", dir.display()))?,
         ),
@@ -131,13 +139,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut acc = EvalAccumulator::with_methods(ridge.is_some(), model.is_some());
     let mut adaptation = AdaptationScores::default();
     let mekf = args.mekf.config()?;
+    // One column for every recording, in the order given: what it learns online of the scene
+    // carries over, as it does in one hatnd that is replayed these recordings one after another.
+    let mut predictor = model.as_ref().map(ModelColumn::new);
     for rec in &recordings {
         let assigned = assign_recording(&map, rec);
         let mut routing = match args.route {
             RouteMode::Oracle => Routing::oracle(&map, rec, assigned.clone()),
             RouteMode::Inferred => Routing::inferred(&map, rec),
         };
-        let mut predictor = model.as_ref().map(ModelColumn::new);
         evaluate_recording_with(
             &mut routing,
             &assigned,

@@ -40,6 +40,13 @@ pub fn run(args: FitLinearArgs) -> anyhow::Result<()> {
     } else {
         HatnConfig::default().edn.linear_blend
     });
+    if !config.edn.linear {
+        // A model without a fallback gets the default way of serving one.
+        let d = HatnConfig::default().edn;
+        config.edn.linear_online = d.linear_online;
+        config.edn.linear_prior_m = d.linear_prior_m;
+        config.edn.linear_half_life_s = d.linear_half_life_s;
+    }
     config.edn.linear = true;
     config.edn.linear_blend = blend;
     config.validate().context("--blend")?;

@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use hatn_core::baselines::constant_velocity_observed;
 use hatn_core::data::windows::DEFAULT_STRIDE;
-use hatn_core::data::{ReadOptions, Recording, Window, read_file, windows};
+use hatn_core::data::{ReadOptions, Recording, Window, read_recordings, windows};
 use hatn_core::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use hatn_core::eval::{
     ErrorAccumulator, ErrorSummary, EvalAccumulator, EvalConfig, Method, assign_recording,
@@ -39,9 +39,10 @@ pub struct ReplayArgs {
     /// Lanelet2 map (.osm) of the recording (decides the scored samples, as in `hatn eval`).
     #[arg(long)]
     pub map: PathBuf,
-    /// INTERACTION recording (.csv); files with several cases are replayed case after case.
-    #[arg(long)]
-    pub tracks: PathBuf,
+    /// INTERACTION recordings (.csv files, or directories of them, in name order), replayed one
+    /// after another; files with several cases are replayed case after case.
+    #[arg(long, num_args = 1.., required = true)]
+    pub tracks: Vec<PathBuf>,
     /// Model directory hatnd serves: scored offline beside it (`hatn eval --model DIR
     /// --route inferred` on the same samples), so the two can be compared.
     #[arg(long)]
@@ -183,9 +184,27 @@ pub struct ReplayOptions {
     pub keep_busiest: bool,
 }
 
-/// Seconds of silence between two recordings, so hatnd forgets the previous clip's tracks.
-const GAP_BETWEEN_RECORDINGS_NS: u64 = 10_000_000_000;
+/// Silence between two recordings: longer than hatnd takes to forget a track (`forget_after_s`,
+/// 2 s by default), so the previous clip's tracks are gone, and short enough (with the
+/// rounding to whole seconds, under 4 s) that hatnd's clock follows the jump at once
+/// (`max_forward_jump_s`, 5 s) rather than refusing the next clip's first snapshots.
+const GAP_BETWEEN_RECORDINGS_NS: u64 = 2_500_000_000;
 const FRAME_NS: u64 = 100_000_000;
+
+/// Where a recording's clock starts: frame `f` is stamped `offset + f` × 100 ms, the offset a
+/// whole number of seconds, so that the first tick of each second falls on the frames that are
+/// multiples of 10, the frames `hatn eval` keeps evidence at (`learned::fallback`); the first
+/// frame no earlier than `earliest_ns`.
+pub fn recording_offset_ns(first_frame: i64, earliest_ns: i64) -> i64 {
+    const SECOND_NS: i64 = 1_000_000_000;
+    let needed = earliest_ns - first_frame * FRAME_NS as i64;
+    needed.div_euclid(SECOND_NS) * SECOND_NS
+        + if needed.rem_euclid(SECOND_NS) > 0 {
+            SECOND_NS
+        } else {
+            0
+        }
+}
 /// Give up after this many unanswered snapshots in a row.
 const MAX_UNANSWERED_IN_A_ROW: u64 = 20;
 
@@ -240,7 +259,8 @@ pub fn replay(
     };
     let mut kept: Option<KeptFrame> = None;
     let mut seq = 0u64;
-    let mut stamp_base = FRAME_NS;
+    // The next recording's first stamp may not come before this.
+    let mut earliest_ns = FRAME_NS as i64;
     let mut unanswered_in_a_row = 0u64;
     let period = match opts.rate {
         Rate::Hz(hz) => Some(Duration::from_secs_f64(1.0 / hz)),
@@ -251,9 +271,10 @@ pub fn replay(
     for (ri, rec) in recs.iter().enumerate() {
         let scored = scored_windows(map, rec);
         let (first, last) = (rec.first_frame(), rec.last_frame());
+        let offset_ns = recording_offset_ns(first, earliest_ns);
         for f in first..=last {
             seq += 1;
-            let stamp = stamp_base + (f - first) as u64 * FRAME_NS;
+            let stamp = (offset_ns + f * FRAME_NS as i64) as u64;
             if let Some(p) = period {
                 let now = Instant::now();
                 if next_send > now {
@@ -394,7 +415,7 @@ pub fn replay(
                 }
             }
         }
-        stamp_base += (last - first).max(0) as u64 * FRAME_NS + GAP_BETWEEN_RECORDINGS_NS;
+        earliest_ns = offset_ns + last * FRAME_NS as i64 + GAP_BETWEEN_RECORDINGS_NS as i64;
     }
     report.online = (online.samples() > 0).then(|| online.summary());
     report.online_best_of_modes = (online_best.samples() > 0).then(|| online_best.summary());
@@ -509,13 +530,13 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
     // Scored as hatnd receives them (f32 on the wire), so that the offline runs below see the
     // same inputs as hatnd and any difference is the daemon's.
-    let recs: Vec<Recording> = read_file(&args.tracks, &ReadOptions::default())
-        .with_context(|| format!("reading {}", args.tracks.display()))?
+    let recs: Vec<Recording> = read_recordings(&args.tracks, &ReadOptions::default())
+        .context("reading --tracks")?
         .iter()
         .map(Recording::as_sent)
         .collect();
     if recs.iter().all(|r| r.tracks.is_empty()) {
-        bail!("{} has no vehicle tracks", args.tracks.display());
+        bail!("--tracks has no vehicle tracks");
     }
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
         bail!("--connect-timeout-s must be a positive number of seconds");
@@ -564,10 +585,11 @@ pub fn offline_hatn(
         ..EvalConfig::default()
     };
     let mut acc = EvalAccumulator::with_methods(false, true);
+    // One column through every recording, as one hatnd serves them in turn.
+    let mut column = ModelColumn::new(model);
     for rec in recs {
         let assigned = assign_recording(map, rec);
         let mut routing = Routing::inferred(map, rec);
-        let mut column = ModelColumn::new(model);
         evaluate_recording_with(
             &mut routing,
             &assigned,

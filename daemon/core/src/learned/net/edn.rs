@@ -125,6 +125,11 @@ impl Edn {
         self.skip.as_ref().map_or(0, |l| l.d_out)
     }
 
+    /// Whether the model has a linear fallback (`EdnConfig::linear`).
+    pub fn has_fallback(&self) -> bool {
+        self.linear.is_some()
+    }
+
     fn linear_width(&self) -> usize {
         self.linear.as_ref().map_or(0, |(l, _)| l.d_out)
     }
@@ -403,13 +408,20 @@ impl Edn {
         // linear map of the history, by the blend (the decoder is fed its own increments, so
         // the decoder's state does not depend on it). The Jacobian of the positions scales
         // with what is kept of the decoder's.
-        if let Some((_, blend)) = &self.linear {
+        if let Some((_, configured)) = &self.linear {
+            let blend = s.fallback.weight.unwrap_or(*configured);
             let skip_w = self.skip_width();
             for (q, (inc, row)) in out.iter_mut().zip(rows).take(n).enumerate() {
                 let lin = &s.context[q * width + hid + skip_w..(q + 1) * width];
+                if q == 0 && s.fallback.keep_unblended {
+                    s.unblended.0[0] = *inc;
+                }
                 for k in 0..steps {
                     for c in 0..2 {
                         let linear = row.prev[c] + lin[2 * k + c];
+                        if q == 0 && s.fallback.keep_unblended {
+                            s.unblended.0[1][2 * k + c] = linear;
+                        }
                         inc[2 * k + c] += blend * (linear - inc[2 * k + c]);
                     }
                 }

@@ -490,8 +490,32 @@ pub struct Scratch {
     jac: edn::JacobianScratch,
     /// The Jacobian of [`Edn::decode_with_jacobian`]'s last call.
     pub jacobian: Vec<f32>,
+    /// How the linear fallback is served through this scratch (`hatn_core::learned::fallback`).
+    pub fallback: FallbackServing,
+    /// With `fallback.keep_unblended`: row 0's increments of the last decode before the blend
+    /// (the EDN's own) and the fallback's alone, in that order.
+    pub unblended: Unblended,
     /// What the passes through this scratch have done, summed since it was made.
     pub work: Work,
+}
+
+/// The linear fallback's weight in the increments decoded through one [`Scratch`], and whether
+/// the unblended increments are kept (what the online weight learns from).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FallbackServing {
+    /// `None`: the model's configured `edn.linear_blend`.
+    pub weight: Option<f32>,
+    pub keep_unblended: bool,
+}
+
+/// Row 0's increments before the fallback's blend and the fallback's alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unblended(pub [edn::Increments; 2]);
+
+impl Default for Unblended {
+    fn default() -> Self {
+        Self([[0.0; 2 * hatn_types::T_F]; 2])
+    }
 }
 
 /// Time and work of the model's stages, summed over the calls that used one [`Scratch`]
