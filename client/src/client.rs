@@ -55,6 +55,8 @@ impl Client {
     /// the daemon speaks another wire layout.
     pub fn connect(config: &ClientConfig) -> Result<Self, ClientError> {
         check_prefix(&config.prefix)?;
+        // iceoryx2 says only "internal error" to a process of another user than its files'.
+        hatn_types::access::check()?;
         let node = NodeBuilder::new()
             // A library must not take the application's SIGINT/SIGTERM.
             .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -122,6 +124,12 @@ impl Client {
     /// The newest heartbeat seen, if any.
     pub fn last_heartbeat(&self) -> Option<&Heartbeat> {
         self.heartbeat.as_ref()
+    }
+
+    /// The map of the daemon beating now: its id ([`Heartbeat::map_id`], 0 without a map) and
+    /// how it is projected ([`Heartbeat::projection`], a [`hatn_types::projection_kind`]).
+    pub fn map(&self) -> Option<(u64, u32)> {
+        self.heartbeat.map(|h| (h.map_id, h.projection))
     }
 
     /// Whether the daemon beat within [`ClientConfig::heartbeat_timeout`].

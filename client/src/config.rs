@@ -29,6 +29,11 @@ pub struct ClientConfig {
     /// a writer sharing its CPUs with busy processes may prefer that, since a yield can give
     /// one of them the CPU for the rest of its time slice.
     pub yield_after_publish: bool,
+    /// The map (its [`Heartbeat::map_id`](hatn_types::Heartbeat::map_id), as `hatn inspect`
+    /// and `hatnd --check` print it) whose frame this client's positions are in: a frame of
+    /// another map, or of a daemon without one, is stale
+    /// ([`StaleReason::OtherMap`](crate::StaleReason::OtherMap)). `None` takes any map.
+    pub expect_map: Option<u64>,
 }
 
 impl ClientConfig {
@@ -52,6 +57,7 @@ impl Default for ClientConfig {
             // late frame costs to 2 % of a core at 10 Hz.
             spin_for_frame: Duration::from_millis(2),
             yield_after_publish: true,
+            expect_map: None,
         }
     }
 }

@@ -28,16 +28,22 @@ pub enum ClientError {
         service: String,
         state: &'static str,
     },
+    /// iceoryx2's files belong to another user, whom iceoryx2 0.10 alone lets use them.
+    #[error("{0}")]
+    OtherUser(#[from] hatn_types::access::OtherOwner),
     #[error("iceoryx2: {what} failed: {detail}")]
     Ipc { what: String, detail: String },
 }
 
 impl ClientError {
-    /// Whether waiting cannot mend it: a daemon of another layout, or a bad prefix.
+    /// Whether waiting cannot mend it: a daemon of another layout, a bad prefix, or
+    /// shared memory of another user.
     pub fn is_lasting(&self) -> bool {
         matches!(
             self,
-            ClientError::IncompatibleLayout { .. } | ClientError::InvalidPrefix(_)
+            ClientError::IncompatibleLayout { .. }
+                | ClientError::InvalidPrefix(_)
+                | ClientError::OtherUser(_)
         )
     }
 

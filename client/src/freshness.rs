@@ -23,6 +23,9 @@ pub enum StaleReason {
     TooOld { age: Duration },
     /// The daemon has ticked this many times since the frame.
     Lagging { ticks: u64 },
+    /// The frame's positions are in another map's frame than [`ClientConfig::expect_map`]
+    /// (`frame_map` 0: a daemon without a map).
+    OtherMap { frame_map: u64, expected: u64 },
 }
 
 /// Whether a frame may be used.
@@ -40,6 +43,8 @@ pub struct FrameStamps {
     pub published_ns: u64,
     pub compute_ns: u64,
     pub input_wait_ns: u64,
+    /// [`PredictionFrame::map_id`].
+    pub map_id: u64,
 }
 
 impl FrameStamps {
@@ -50,6 +55,7 @@ impl FrameStamps {
             published_ns: frame.published_ns,
             compute_ns: frame.compute_ns,
             input_wait_ns: frame.input_wait_ns,
+            map_id: frame.map_id,
         }
     }
 }
@@ -90,6 +96,17 @@ pub fn judge(
             Freshness::Stale(StaleReason::OtherInstance {
                 frame_instance: frame.instance,
                 daemon_instance: beat.instance,
+            }),
+            None,
+        );
+    }
+    if let Some(expected) = config.expect_map
+        && frame.map_id != expected
+    {
+        return (
+            Freshness::Stale(StaleReason::OtherMap {
+                frame_map: frame.map_id,
+                expected,
             }),
             None,
         );
@@ -135,6 +152,7 @@ mod tests {
             published_ns: published_ms * MS,
             compute_ns: MS,
             input_wait_ns: input_wait_ms * MS,
+            map_id: 0xabc,
         }
     }
 
@@ -186,6 +204,35 @@ mod tests {
         assert_eq!(
             judge(&c, Some(&b), frame(7, 5, 990, 0), at(1000)).0,
             Freshness::Stale(StaleReason::Lagging { ticks: 5 })
+        );
+    }
+
+    #[test]
+    fn a_frame_of_another_map_is_stale_when_a_map_is_expected() {
+        let b = beat(7, 1000, 10);
+        let any = ClientConfig::default();
+        assert_eq!(
+            judge(&any, Some(&b), frame(7, 10, 990, 0), at(1000)).0,
+            Freshness::Fresh
+        );
+        let this = ClientConfig {
+            expect_map: Some(0xabc),
+            ..ClientConfig::default()
+        };
+        assert_eq!(
+            judge(&this, Some(&b), frame(7, 10, 990, 0), at(1000)).0,
+            Freshness::Fresh
+        );
+        let other = ClientConfig {
+            expect_map: Some(0xdef),
+            ..ClientConfig::default()
+        };
+        assert_eq!(
+            judge(&other, Some(&b), frame(7, 10, 990, 0), at(1000)).0,
+            Freshness::Stale(StaleReason::OtherMap {
+                frame_map: 0xabc,
+                expected: 0xdef
+            })
         );
     }
 

@@ -189,6 +189,7 @@ pub fn probe_predictions_as<T: ZeroCopySend + std::fmt::Debug + 'static>(
     config: &ClientConfig,
 ) -> Result<(), ClientError> {
     check_prefix(&config.prefix)?;
+    hatn_types::access::check()?;
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()

@@ -1,4 +1,4 @@
-/* hatn_types.h: the hatn wire contract (hatn-types, layout v3) for C and C++.
+/* hatn_types.h: the hatn wire contract (hatn-types, layout v4) for C and C++.
  *
  * GENERATED from shared-types/src/abi.rs; do not edit. Regenerate with
  *   HATN_BLESS=1 cargo test -p hatn-types --test abi
@@ -29,7 +29,7 @@
 #endif
 
 /* Bumped whenever any wire type changes size, order or meaning. */
-#define HATN_LAYOUT_VERSION 3u
+#define HATN_LAYOUT_VERSION 4u
 
 /* History length the models consume, in steps of DT_S. */
 #define HATN_T_H 10
@@ -75,6 +75,14 @@
 
 /* Any rejection bit: the entry carries no usable prediction. */
 #define HATN_STATUS_REJECTED_ANY 0x00000300u
+
+/* Heartbeat.projection values: how the daemon's map turns lat/lon into the wire's metres (NONE: */
+/* no map). */
+#define HATN_PROJECTION_NONE 0u
+#define HATN_PROJECTION_UTM 1u
+#define HATN_PROJECTION_TMERC 2u
+#define HATN_PROJECTION_MGRS 3u
+#define HATN_PROJECTION_LOCAL 4u
 
 /* PredictionFrame.flags: more agents arrived than fit. */
 #define HATN_FRAME_TRUNCATED 0x00000001u
@@ -130,7 +138,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_AgentState, width) == 32, "hatn_AgentState.widt
 /* One perception cycle, written by the perception side (service PERCEPTION). */
 typedef struct hatn_PerceptionSnapshot {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.PerceptionSnapshot.v3";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.PerceptionSnapshot.v4";
 #endif
     uint32_t layout_version;
     uint32_t len;
@@ -138,7 +146,7 @@ typedef struct hatn_PerceptionSnapshot {
     uint64_t stamp_ns;
     hatn_AgentState agents[HATN_MAX_AGENTS];
 } hatn_PerceptionSnapshot;
-#define HATN_PERCEPTION_SNAPSHOT_TYPE_NAME "hatn.PerceptionSnapshot.v3"
+#define HATN_PERCEPTION_SNAPSHOT_TYPE_NAME "hatn.PerceptionSnapshot.v4"
 HATN_STATIC_ASSERT(sizeof(hatn_PerceptionSnapshot) == 4632, "hatn_PerceptionSnapshot: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_PerceptionSnapshot) == 8, "hatn_PerceptionSnapshot: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PerceptionSnapshot, layout_version) == 0, "hatn_PerceptionSnapshot.layout_version: offset differs from hatn-types");
@@ -164,7 +172,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_Mode, sigma) == 248, "hatn_Mode.sigma: offset d
 /* The daemon's prediction for one agent. */
 typedef struct hatn_AgentPrediction {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.AgentPrediction.v3";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.AgentPrediction.v4";
 #endif
     uint32_t track_id;
     uint32_t status;
@@ -176,7 +184,7 @@ typedef struct hatn_AgentPrediction {
     uint64_t source_stamp_ns;
     hatn_Mode modes[HATN_MAX_MODES];
 } hatn_AgentPrediction;
-#define HATN_AGENT_PREDICTION_TYPE_NAME "hatn.AgentPrediction.v3"
+#define HATN_AGENT_PREDICTION_TYPE_NAME "hatn.AgentPrediction.v4"
 HATN_STATIC_ASSERT(sizeof(hatn_AgentPrediction) == 1168, "hatn_AgentPrediction: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_AgentPrediction) == 8, "hatn_AgentPrediction: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_AgentPrediction, track_id) == 0, "hatn_AgentPrediction.track_id: offset differs from hatn-types");
@@ -192,7 +200,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_AgentPrediction, modes) == 64, "hatn_AgentPredi
 /* All predictions made from one perception snapshot (service PREDICTIONS). */
 typedef struct hatn_PredictionFrame {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.PredictionFrame.v3";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.PredictionFrame.v4";
 #endif
     uint32_t layout_version;
     uint32_t len;
@@ -205,10 +213,11 @@ typedef struct hatn_PredictionFrame {
     uint64_t instance;
     uint64_t published_ns;
     uint64_t input_wait_ns;
+    uint64_t map_id;
     hatn_AgentPrediction agents[HATN_MAX_AGENTS];
 } hatn_PredictionFrame;
-#define HATN_PREDICTION_FRAME_TYPE_NAME "hatn.PredictionFrame.v3"
-HATN_STATIC_ASSERT(sizeof(hatn_PredictionFrame) == 149576, "hatn_PredictionFrame: size differs from hatn-types");
+#define HATN_PREDICTION_FRAME_TYPE_NAME "hatn.PredictionFrame.v4"
+HATN_STATIC_ASSERT(sizeof(hatn_PredictionFrame) == 149584, "hatn_PredictionFrame: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_PredictionFrame) == 8, "hatn_PredictionFrame: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, layout_version) == 0, "hatn_PredictionFrame.layout_version: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, len) == 4, "hatn_PredictionFrame.len: offset differs from hatn-types");
@@ -221,12 +230,13 @@ HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, rejected_agents) == 44, "hatn_
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, instance) == 48, "hatn_PredictionFrame.instance: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, published_ns) == 56, "hatn_PredictionFrame.published_ns: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, input_wait_ns) == 64, "hatn_PredictionFrame.input_wait_ns: offset differs from hatn-types");
-HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, agents) == 72, "hatn_PredictionFrame.agents: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, map_id) == 72, "hatn_PredictionFrame.map_id: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_PredictionFrame, agents) == 80, "hatn_PredictionFrame.agents: offset differs from hatn-types");
 
 /* Daemon liveness and counters (service HEARTBEAT). */
 typedef struct hatn_Heartbeat {
 #ifdef __cplusplus
-    static constexpr const char* IOX2_TYPE_NAME = "hatn.Heartbeat.v3";
+    static constexpr const char* IOX2_TYPE_NAME = "hatn.Heartbeat.v4";
 #endif
     uint32_t layout_version;
     uint32_t pid;
@@ -240,10 +250,11 @@ typedef struct hatn_Heartbeat {
     uint64_t skipped_snapshots;
     uint64_t duplicate_snapshots;
     uint32_t tracked_agents;
-    uint32_t _reserved;
+    uint32_t projection;
+    uint64_t map_id;
 } hatn_Heartbeat;
-#define HATN_HEARTBEAT_TYPE_NAME "hatn.Heartbeat.v3"
-HATN_STATIC_ASSERT(sizeof(hatn_Heartbeat) == 88, "hatn_Heartbeat: size differs from hatn-types");
+#define HATN_HEARTBEAT_TYPE_NAME "hatn.Heartbeat.v4"
+HATN_STATIC_ASSERT(sizeof(hatn_Heartbeat) == 96, "hatn_Heartbeat: size differs from hatn-types");
 HATN_STATIC_ASSERT(HATN_ALIGNOF(hatn_Heartbeat) == 8, "hatn_Heartbeat: alignment differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, layout_version) == 0, "hatn_Heartbeat.layout_version: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, pid) == 4, "hatn_Heartbeat.pid: offset differs from hatn-types");
@@ -257,6 +268,7 @@ HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, last_source_seq) == 56, "hatn_Heartb
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, skipped_snapshots) == 64, "hatn_Heartbeat.skipped_snapshots: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, duplicate_snapshots) == 72, "hatn_Heartbeat.duplicate_snapshots: offset differs from hatn-types");
 HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, tracked_agents) == 80, "hatn_Heartbeat.tracked_agents: offset differs from hatn-types");
-HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, _reserved) == 84, "hatn_Heartbeat._reserved: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, projection) == 84, "hatn_Heartbeat.projection: offset differs from hatn-types");
+HATN_STATIC_ASSERT(offsetof(hatn_Heartbeat, map_id) == 88, "hatn_Heartbeat.map_id: offset differs from hatn-types");
 
 #endif /* HATN_TYPES_H */

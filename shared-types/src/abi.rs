@@ -28,7 +28,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{
     AgentPrediction, AgentState, DT_S, Heartbeat, LAYOUT_VERSION, MAX_AGENTS, MAX_DIA, MAX_MODES,
-    Mode, NO_ROUTE, PerceptionSnapshot, PredictionFrame, T_F, T_H, frame_flags, service, status,
+    Mode, NO_ROUTE, PerceptionSnapshot, PredictionFrame, T_F, T_H, frame_flags, projection_kind,
+    service, status,
 };
 
 /// One field of a wire type.
@@ -182,6 +183,7 @@ pub fn structs() -> Vec<Struct> {
                 instance: "uint64_t",
                 published_ns: "uint64_t",
                 input_wait_ns: "uint64_t",
+                map_id: "uint64_t",
                 agents: "hatn_AgentPrediction"["MAX_AGENTS"],
             }
         ),
@@ -202,7 +204,8 @@ pub fn structs() -> Vec<Struct> {
                 skipped_snapshots: "uint64_t",
                 duplicate_snapshots: "uint64_t",
                 tracked_agents: "uint32_t",
-                _reserved: "uint32_t",
+                projection: "uint32_t",
+                map_id: "uint64_t",
             }
         ),
     ]
@@ -290,6 +293,32 @@ pub fn constants() -> Vec<Constant> {
             status::REJECTED_ANY,
             "Any rejection bit: the entry carries no usable prediction.",
         ),
+        Constant {
+            name: "PROJECTION_NONE",
+            value: Value::U32(projection_kind::NONE),
+            doc: "Heartbeat.projection values: how the daemon's map turns lat/lon into the \
+                  wire's metres (NONE: no map).",
+        },
+        Constant {
+            name: "PROJECTION_UTM",
+            value: Value::U32(projection_kind::UTM),
+            doc: "",
+        },
+        Constant {
+            name: "PROJECTION_TMERC",
+            value: Value::U32(projection_kind::TMERC),
+            doc: "",
+        },
+        Constant {
+            name: "PROJECTION_MGRS",
+            value: Value::U32(projection_kind::MGRS),
+            doc: "",
+        },
+        Constant {
+            name: "PROJECTION_LOCAL",
+            value: Value::U32(projection_kind::LOCAL),
+            doc: "",
+        },
         bit(
             "FRAME_TRUNCATED",
             frame_flags::TRUNCATED,

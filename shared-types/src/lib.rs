@@ -12,11 +12,12 @@
 
 use iceoryx2::prelude::*;
 
+pub mod access;
 pub mod clock;
 pub mod wait;
 
 /// Bumped whenever any type in this crate changes size, order or meaning.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// History length the models consume, in steps of [`DT_S`].
 pub const T_H: usize = 10;
@@ -155,7 +156,7 @@ impl AgentState {
 
 /// One perception cycle, written by the perception side.
 #[derive(Debug, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.PerceptionSnapshot.v3")]
+#[type_name("hatn.PerceptionSnapshot.v4")]
 #[repr(C)]
 pub struct PerceptionSnapshot {
     /// [`LAYOUT_VERSION`] of the writer, checked by the daemon as a second line of defence.
@@ -253,7 +254,7 @@ pub const NO_ROUTE: u32 = u32::MAX;
 
 /// The daemon's prediction for one agent.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.AgentPrediction.v3")]
+#[type_name("hatn.AgentPrediction.v4")]
 #[repr(C)]
 pub struct AgentPrediction {
     pub track_id: u32,
@@ -297,7 +298,7 @@ pub mod frame_flags {
 
 /// All predictions made from one perception snapshot.
 #[derive(Debug, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.PredictionFrame.v3")]
+#[type_name("hatn.PredictionFrame.v4")]
 #[repr(C)]
 pub struct PredictionFrame {
     pub layout_version: u32,
@@ -326,6 +327,9 @@ pub struct PredictionFrame {
     /// Small in normal operation (at most the poll period); large after the daemon stalled, so a
     /// client adds it to the frame's age and a frame answering old input is never fresh.
     pub input_wait_ns: u64,
+    /// [`Heartbeat::map_id`] of the daemon that wrote the frame: the map (file and
+    /// projection) its coordinates are in, so a reader refuses a frame of another map.
+    pub map_id: u64,
     pub agents: [AgentPrediction; MAX_AGENTS],
 }
 
@@ -341,7 +345,7 @@ impl PredictionFrame {
 
 /// Daemon liveness and counters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, PlacementDefault)]
-#[type_name("hatn.Heartbeat.v3")]
+#[type_name("hatn.Heartbeat.v4")]
 #[repr(C)]
 pub struct Heartbeat {
     pub layout_version: u32,
@@ -365,7 +369,60 @@ pub struct Heartbeat {
     /// republishing), skipped without effect.
     pub duplicate_snapshots: u64,
     pub tracked_agents: u32,
-    pub _reserved: u32,
+    /// How the daemon's map turns lat/lon into the metres of the wire (a
+    /// [`projection_kind`] value; [`projection_kind::NONE`] without a map).
+    pub projection: u32,
+    /// Identity of the daemon's map: the first 8 bytes (big-endian) of the SHA-256 of the map
+    /// file and its resolved projection, never 0 for a map; 0 without a map. Two daemons on
+    /// the same file in the same frame have the same id; `hatn inspect` and `hatnd --check`
+    /// print it (as [`map_id_hex`] writes it) for clients to expect.
+    pub map_id: u64,
+}
+
+/// Values of [`Heartbeat::projection`].
+pub mod projection_kind {
+    /// No map: positions are in whatever frame perception uses.
+    pub const NONE: u32 = 0;
+    /// UTM in the zone of an origin, its easting/northing subtracted (Lanelet2's
+    /// `UtmProjector`, Autoware's `LocalCartesianUTM`, the INTERACTION maps).
+    pub const UTM: u32 = 1;
+    /// Transverse Mercator about a central meridian of its own (a `+proj=tmerc` header,
+    /// Autoware's `TransverseMercator`).
+    pub const TMERC: u32 = 2;
+    /// UTM less the south-west corner of an MGRS 100 km square (Autoware's `MGRS`).
+    pub const MGRS: u32 = 3;
+    /// The nodes' own `local_x`/`local_y` tags, taken as given (Autoware's `Local`).
+    pub const LOCAL: u32 = 4;
+
+    /// A short name for logs and errors.
+    pub const fn name(kind: u32) -> &'static str {
+        match kind {
+            NONE => "none",
+            UTM => "utm",
+            TMERC => "tmerc",
+            MGRS => "mgrs",
+            LOCAL => "local",
+            _ => "unknown",
+        }
+    }
+}
+
+/// A map id as the tools print it and clients are configured with: 16 hex digits.
+pub fn map_id_hex(id: u64) -> String {
+    format!("{id:016x}")
+}
+
+/// Parses [`map_id_hex`]'s form (an optional `0x` allowed).
+pub fn parse_map_id(text: &str) -> Option<u64> {
+    let t = text.trim();
+    let t = t
+        .strip_prefix("0x")
+        .or_else(|| t.strip_prefix("0X"))
+        .unwrap_or(t);
+    if t.is_empty() || t.len() > 16 {
+        return None;
+    }
+    u64::from_str_radix(t, 16).ok()
 }
 
 // Compile-time layout checks: a change here must bump LAYOUT_VERSION.
@@ -377,8 +434,8 @@ const _: () = {
     assert!(size_of::<AgentPrediction>() == 32 + 4 * MAX_DIA + MAX_MODES * size_of::<Mode>());
     assert!(align_of::<AgentPrediction>() == 8);
     assert!(size_of::<PerceptionSnapshot>() == 24 + MAX_AGENTS * size_of::<AgentState>());
-    assert!(size_of::<PredictionFrame>() == 72 + MAX_AGENTS * size_of::<AgentPrediction>());
-    assert!(size_of::<Heartbeat>() == 88);
+    assert!(size_of::<PredictionFrame>() == 80 + MAX_AGENTS * size_of::<AgentPrediction>());
+    assert!(size_of::<Heartbeat>() == 96);
     assert!(MAX_AGENTS >= 128);
     assert!(DT_S_F64 as f32 == DT_S);
 };
@@ -423,6 +480,19 @@ mod tests {
     fn service_names_join_prefix() {
         let n = ServiceNames::new("test-42").full(service::PREDICTIONS);
         assert_eq!(n, "test-42/predictions");
+    }
+
+    #[test]
+    fn map_ids_print_and_parse_back() {
+        for id in [1u64, 0xdead_beef, u64::MAX] {
+            assert_eq!(parse_map_id(&map_id_hex(id)), Some(id));
+        }
+        assert_eq!(map_id_hex(0xab), "00000000000000ab");
+        assert_eq!(parse_map_id("0x00ab"), Some(0xab));
+        assert_eq!(parse_map_id(""), None);
+        assert_eq!(parse_map_id("0x"), None);
+        assert_eq!(parse_map_id("12345678901234567"), None);
+        assert_eq!(parse_map_id("xyz"), None);
     }
 
     #[test]

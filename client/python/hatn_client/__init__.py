@@ -31,6 +31,7 @@ from .client import (  # noqa: F401
     Freshness,
     IncompatibleLayout,
     InvalidPrefix,
+    OtherUser,
     SnapshotLoan,
     StaleReason,
     Timeout,

@@ -1,4 +1,4 @@
-# The hatn wire contract (hatn-types, layout v3) as ctypes structures.
+# The hatn wire contract (hatn-types, layout v4) as ctypes structures.
 #
 # GENERATED from shared-types/src/abi.rs; do not edit. Regenerate with
 #   HATN_BLESS=1 cargo test -p hatn-types --test abi
@@ -14,7 +14,7 @@ import ctypes
 
 
 # Bumped whenever any wire type changes size, order or meaning.
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 
 # History length the models consume, in steps of DT_S.
 T_H = 10
@@ -60,6 +60,13 @@ STATUS_TRACK_RESTARTED = 0x00000800
 
 # Any rejection bit: the entry carries no usable prediction.
 STATUS_REJECTED_ANY = 0x00000300
+
+# Heartbeat.projection values: how the daemon's map turns lat/lon into the wire's metres (NONE: no map).
+PROJECTION_NONE = 0
+PROJECTION_UTM = 1
+PROJECTION_TMERC = 2
+PROJECTION_MGRS = 3
+PROJECTION_LOCAL = 4
 
 # PredictionFrame.flags: more agents arrived than fit.
 FRAME_TRUNCATED = 0x00000001
@@ -111,7 +118,7 @@ class PerceptionSnapshot(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.PerceptionSnapshot.v3"
+        return "hatn.PerceptionSnapshot.v4"
 
 
 class Mode(ctypes.Structure):
@@ -140,7 +147,7 @@ class AgentPrediction(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.AgentPrediction.v3"
+        return "hatn.AgentPrediction.v4"
 
 
 class PredictionFrame(ctypes.Structure):
@@ -157,12 +164,13 @@ class PredictionFrame(ctypes.Structure):
         ("instance", ctypes.c_uint64),
         ("published_ns", ctypes.c_uint64),
         ("input_wait_ns", ctypes.c_uint64),
+        ("map_id", ctypes.c_uint64),
         ("agents", AgentPrediction * MAX_AGENTS),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.PredictionFrame.v3"
+        return "hatn.PredictionFrame.v4"
 
 
 class Heartbeat(ctypes.Structure):
@@ -180,12 +188,13 @@ class Heartbeat(ctypes.Structure):
         ("skipped_snapshots", ctypes.c_uint64),
         ("duplicate_snapshots", ctypes.c_uint64),
         ("tracked_agents", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
+        ("projection", ctypes.c_uint32),
+        ("map_id", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "hatn.Heartbeat.v3"
+        return "hatn.Heartbeat.v4"
 
 
 # name -> (size, alignment, {field: (offset, size)}), as rustc laid them out.
@@ -226,7 +235,7 @@ RUST_LAYOUT = {
         "source_stamp_ns": (56, 8),
         "modes": (64, 1104),
     }),
-    "PredictionFrame": (149576, 8, {
+    "PredictionFrame": (149584, 8, {
         "layout_version": (0, 4),
         "len": (4, 4),
         "seq": (8, 8),
@@ -238,9 +247,10 @@ RUST_LAYOUT = {
         "instance": (48, 8),
         "published_ns": (56, 8),
         "input_wait_ns": (64, 8),
-        "agents": (72, 149504),
+        "map_id": (72, 8),
+        "agents": (80, 149504),
     }),
-    "Heartbeat": (88, 8, {
+    "Heartbeat": (96, 8, {
         "layout_version": (0, 4),
         "pid": (4, 4),
         "instance": (8, 8),
@@ -253,7 +263,8 @@ RUST_LAYOUT = {
         "skipped_snapshots": (64, 8),
         "duplicate_snapshots": (72, 8),
         "tracked_agents": (80, 4),
-        "_reserved": (84, 4),
+        "projection": (84, 4),
+        "map_id": (88, 8),
     }),
 }
 

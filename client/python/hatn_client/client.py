@@ -23,6 +23,7 @@ import ctypes
 import dataclasses
 import enum
 import os
+import pwd
 import re
 import time
 from typing import Iterator, Optional
@@ -47,6 +48,7 @@ __all__ = [
     "Freshness",
     "IncompatibleLayout",
     "InvalidPrefix",
+    "OtherUser",
     "SnapshotLoan",
     "StaleReason",
     "Timeout",
@@ -89,6 +91,46 @@ class InvalidPrefix(ClientError):
         super().__init__(f"invalid service prefix '{prefix}' (use letters, digits, '-', '_' and '/')")
 
 
+class OtherUser(ClientError):
+    """iceoryx2's files belong to another user: iceoryx2 0.10 lets only their owner use them,
+    so every process of a deployment runs as one user (the Rust ``ClientError::OtherUser``)."""
+
+    def __init__(self, root: str, owner_uid: int, uid: int):
+        def named(u: int) -> str:
+            try:
+                return f"'{pwd.getpwuid(u).pw_name}' (uid {u})"
+            except KeyError:
+                return f"uid {u}"
+
+        try:
+            owner = pwd.getpwuid(owner_uid).pw_name
+        except KeyError:
+            owner = str(owner_uid)
+        super().__init__(
+            f"iceoryx2's shared memory ({root}) belongs to user {named(owner_uid)} and this "
+            f"process runs as {named(uid)}: iceoryx2 0.10 lets only its owner use it, so run "
+            f"hatnd and every planner, perception and tool process of this deployment as "
+            f"'{owner}' (or, when none runs, remove {root} and start them all as one user)"
+        )
+        self.root = root
+        self.owner_uid = owner_uid
+        self.uid = uid
+
+
+def _check_owner() -> None:
+    """Raises :class:`OtherUser` when iceoryx2's root directory exists, belongs to another
+    user and is not open to all, and this process is not root (as ``hatn_types::access``)."""
+    root = iox2.config.global_config().global_cfg.root_path.to_string()
+    try:
+        st = os.stat(root.rstrip("/") or "/")
+    except OSError:
+        return  # not created yet: this process's to create
+    uid = os.geteuid()
+    if uid == 0 or st.st_uid == uid or st.st_mode & 0o002:
+        return
+    raise OtherUser(root, st.st_uid, uid)
+
+
 @dataclasses.dataclass
 class ClientConfig:
     """How a :class:`Client` finds and judges its daemon (the Rust ``ClientConfig``)."""
@@ -112,6 +154,16 @@ class ClientConfig:
     #: the snapshot at once instead of when this thread next blocks. ``False`` carries on (a
     #: yield can give a busy process beside it the CPU for the rest of its time slice).
     yield_after_send: bool = True
+    #: The map (``Heartbeat.map_id``, as ``hatn inspect`` and ``hatnd --check`` print it:
+    #: 16 hex digits, or an int) whose frame this client's positions are in: a frame of
+    #: another map, or of a daemon without one, is stale (``OTHER_MAP``). None takes any map.
+    expect_map: Optional[object] = None
+
+
+def _map_id(value) -> Optional[int]:
+    if value is None or isinstance(value, int):
+        return value
+    return int(str(value).strip(), 16)
 
 
 class StaleReason(enum.Enum):
@@ -123,6 +175,8 @@ class StaleReason(enum.Enum):
     TOO_OLD = "too_old"
     #: The daemon has ticked more than ``max_lag_ticks`` times since the frame.
     LAGGING = "lagging"
+    #: The frame is in another map's frame than ``expect_map`` (``detail``: its map id).
+    OTHER_MAP = "other_map"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -461,6 +515,8 @@ class Client:
         config = config or ClientConfig()
         _check_prefix(config.prefix)
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+        # iceoryx2 says only "InternalError" to a process of another user than its files'.
+        _check_owner()
         try:
             node = (
                 iox2.NodeBuilder.new()
@@ -499,6 +555,13 @@ class Client:
     def last_heartbeat(self) -> Optional[Heartbeat]:
         """A copy of the newest heartbeat seen, if any."""
         return self._heartbeat
+
+    def map(self) -> Optional[tuple]:
+        """``(map_id, projection)`` of the daemon beating now (``Heartbeat.map_id``, 0 without
+        a map; ``Heartbeat.projection``, a ``PROJECTION_*`` value), or None before its first
+        heartbeat."""
+        hb = self._heartbeat
+        return None if hb is None else (hb.map_id, hb.projection)
 
     def daemon_alive(self) -> bool:
         """Whether the daemon beat within ``heartbeat_timeout_s``."""
@@ -654,6 +717,9 @@ class Client:
             return Freshness(StaleReason.DAEMON_SILENT, silent_for), None
         if frame.instance != hb.instance:
             return Freshness(StaleReason.OTHER_INSTANCE, float(frame.instance)), None
+        expected = _map_id(cfg.expect_map)
+        if expected is not None and frame.map_id != expected:
+            return Freshness(StaleReason.OTHER_MAP, float(frame.map_id)), None
         # Since the snapshot reached the daemon: publish to now, the compute time, and at most
         # the snapshot's wait in the daemon's queue (large after a stall).
         age = (

@@ -169,6 +169,24 @@ def main(prefix: str) -> None:
     assert (hc.FRAME_EVENT_PUBLISHED, hc.FRAME_EVENT_SOON) == (0, 1)
     assert 0 <= client.stats.frames_met_awake <= client.stats.frames_received, client.stats
 
+    # hatnd without a map: map id 0, no projection. A client that expects a map refuses its
+    # frames (OTHER_MAP); one that expects no map (0) takes them.
+    assert client.map() == (0, hc.PROJECTION_NONE), client.map()
+    strict = hc.connect(prefix, timeout_s=20.0, expect_map="00000000000000ab")
+    lenient = hc.connect(prefix, timeout_s=20.0, expect_map=0)
+    seq += 1
+    loan = client.loan_snapshot(seq, seq * TICK_NS)
+    assert loan.push(track_id=1, kind=hc.KIND_CAR, x=1.0, y=3.0, vx=10.0, length=4.5, width=1.8)
+    loan.send()
+    f = answer(strict, seq)
+    assert f.freshness.reason == hc.StaleReason.OTHER_MAP, f.freshness
+    del f
+    f = answer(lenient, seq)
+    assert f.freshness.reason != hc.StaleReason.OTHER_MAP, f.freshness
+    del f
+    strict.close()
+    lenient.close()
+
     # A mirror of another layout is refused by iceoryx2 itself, with one clear error.
     class OldFrame(ctypes.Structure):
         _fields_ = hc.PredictionFrame._fields_

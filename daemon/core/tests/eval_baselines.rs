@@ -98,6 +98,8 @@ fn map_with(paths: Vec<Polyline>) -> Map {
         min: DVec2::splat(-200.0),
         max: DVec2::splat(200.0),
         origin: (0.0, 0.0),
+        projection: hatn_core::map::Projection::Utm { origin: (0.0, 0.0) },
+        id: 0,
     }
 }
 

@@ -78,6 +78,8 @@ fn hand_map(reference_paths: Vec<ReferencePath>, conflict_points: Vec<ConflictPo
         min: DVec2::splat(-100.0),
         max: DVec2::splat(100.0),
         origin: (0.0, 0.0),
+        projection: hatn_core::map::Projection::Utm { origin: (0.0, 0.0) },
+        id: 0,
     }
 }
 

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use hatn_core::engine::{EngineConfig, Limits};
 use hatn_core::learned::adapt::MekfConfig;
-use hatn_core::map::Origin;
+use hatn_core::map::{Origin, ProjectionSetting};
 
 /// Every setting, all optional: unset means "take it from the next layer".
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize, clap::Args)]
@@ -31,9 +31,17 @@ pub struct Settings {
     #[arg(long)]
     pub map: Option<PathBuf>,
     /// Projection origin of the map, LAT,LON in degrees, as Lanelet2's UtmProjector takes it
+    /// (the same as --projection utm:LAT,LON)
     /// [default: the map's own; lat/lon (0, 0) for maps drawn around it, as INTERACTION's]
     #[arg(long, value_name = "LAT,LON")]
     pub origin: Option<String>,
+    /// How the map's lat/lon become the metres perception sends and hatnd serves: auto (the
+    /// map's map_projector_info.yaml, local_x/local_y tags, tmerc header or origin, else UTM
+    /// as INTERACTION), utm, utm:LAT,LON, tmerc:LAT,LON[,K] (Autoware's TransverseMercator),
+    /// '+proj=tmerc +lat_0=.. +lon_0=.. [+k=..]', mgrs:GRID (e.g. mgrs:54SUE) or local
+    /// [default: auto]
+    #[arg(long, value_name = "PROJECTION")]
+    pub projection: Option<String>,
     /// Directory of a trained model (`hatn train --out`, needs --map): SGN and EDN for every
     /// vehicle with T_H steps of history; without it hatnd serves constant speed along inferred
     /// paths (constant velocity without --map)
@@ -192,6 +200,7 @@ impl Settings {
             prefix: self.prefix.or(lower.prefix),
             map: self.map.or(lower.map),
             origin: self.origin.or(lower.origin),
+            projection: self.projection.or(lower.projection),
             model: self.model.or(lower.model),
             adapt: self.adapt.or(lower.adapt),
             mekf_p0: self.mekf_p0.or(lower.mekf_p0),
@@ -230,7 +239,8 @@ pub const DEFAULT_LOG: &str = "info";
 pub struct ServiceConfig {
     pub prefix: String,
     pub map: Option<PathBuf>,
-    pub origin: Origin,
+    /// How the map is projected (`--origin LAT,LON` is `utm:LAT,LON`).
+    pub projection: ProjectionSetting,
     pub model: Option<PathBuf>,
     /// Online adaptation of the model's vehicles, when on.
     pub adapt: Option<MekfConfig>,
@@ -275,9 +285,19 @@ impl ServiceConfig {
                 .prefix
                 .unwrap_or_else(|| hatn_types::service::DEFAULT_PREFIX.to_owned()),
             map: s.map,
-            origin: match &s.origin {
-                Some(o) => o.parse().map_err(|e| anyhow::anyhow!("origin: {e}"))?,
-                None => Origin::Auto,
+            projection: match (&s.origin, &s.projection) {
+                (Some(_), Some(_)) => anyhow::bail!(
+                    "origin and projection are both set: give the origin inside the projection \
+                     (projection = \"utm:LAT,LON\")"
+                ),
+                (Some(o), None) => o
+                    .parse::<Origin>()
+                    .map_err(|e| anyhow::anyhow!("origin: {e}"))?
+                    .into(),
+                (None, Some(p)) => p
+                    .parse::<ProjectionSetting>()
+                    .map_err(|e| anyhow::anyhow!("projection: {e}"))?,
+                (None, None) => ProjectionSetting::Auto,
             },
             model: s.model,
             adapt: adapt.then_some(mekf),
@@ -328,10 +348,9 @@ impl ServiceConfig {
         Settings {
             prefix: Some(self.prefix.clone()),
             map: self.map.clone(),
-            origin: match self.origin {
-                Origin::Auto => None,
-                Origin::LatLon(lat, lon) => Some(format!("{lat},{lon}")),
-            },
+            origin: None,
+            projection: (self.projection != ProjectionSetting::Auto)
+                .then(|| self.projection.to_string()),
             model: self.model.clone(),
             adapt: self.model.is_some().then_some(mekf.is_some()),
             mekf_p0: mekf.map(|m| m.p0),
@@ -489,11 +508,26 @@ mod tests {
     fn the_origin_is_a_setting() {
         let c = ServiceConfig::resolve(Settings::from_toml("origin = \"48.137, 11.575\"").unwrap())
             .unwrap();
-        assert_eq!(c.origin, Origin::LatLon(48.137, 11.575));
+        assert_eq!(c.projection, ProjectionSetting::Utm(Some((48.137, 11.575))));
         assert_eq!(
-            ServiceConfig::resolve(Settings::default()).unwrap().origin,
-            Origin::Auto
+            ServiceConfig::resolve(Settings::default())
+                .unwrap()
+                .projection,
+            ProjectionSetting::Auto
         );
+        let c = ServiceConfig::resolve(Settings::from_toml("projection = \"mgrs:54SUE\"").unwrap())
+            .unwrap();
+        assert_eq!(c.projection.to_string(), "mgrs:54SUE");
+        for bad in [
+            "projection = \"mercator\"",
+            "projection = \"local\"\norigin = \"1,2\"",
+        ] {
+            let e = ServiceConfig::resolve(Settings::from_toml(bad).unwrap()).unwrap_err();
+            assert!(
+                format!("{e:#}").contains("projection") && !format!("{e:#}").contains('\n'),
+                "{e:#}"
+            );
+        }
         let e = ServiceConfig::resolve(Settings {
             origin: Some("north".into()),
             ..Settings::default()

@@ -72,9 +72,11 @@ pub struct Loaded {
 pub fn load(config: ServiceConfig) -> anyhow::Result<Loaded> {
     let map = match &config.map {
         Some(path) => {
-            let m = Map::load_with(path, config.origin).context("loading the map")?;
+            let m = Map::load_with(path, config.projection.clone()).context("loading the map")?;
             tracing::info!(
                 map = %m.name,
+                map_id = %hatn_types::map_id_hex(m.id),
+                projection = %m.projection,
                 lanelets = m.lanelets.len(),
                 paths = m.reference_paths.len(),
                 "map loaded"
@@ -171,6 +173,8 @@ pub fn serve<P: Predictor>(
     mut engine: Engine<P>,
     opts: RunOptions,
 ) -> anyhow::Result<RunSummary> {
+    // iceoryx2 says only "internal error" to a process of another user than its files'.
+    hatn_types::access::check().map_err(|e| unavailable(e.to_string()))?;
     let node = NodeBuilder::new()
         .signal_handling_mode(if opts.handle_signals {
             SignalHandlingMode::HandleTerminationRequests
@@ -209,6 +213,7 @@ pub fn serve<P: Predictor>(
         prefix,
         predictor = engine.predictor().name(),
         map = engine.map().map(|m| m.name.as_str()).unwrap_or("none"),
+        map_id = %hatn_types::map_id_hex(engine.map().map_or(0, |m| m.id)),
         threads = engine.config().threads,
         layout = LAYOUT_VERSION,
         pid = std::process::id(),
@@ -231,6 +236,12 @@ pub fn serve<P: Predictor>(
 
     // Looked up once: each `process::id()` is a system call.
     let pid = std::process::id();
+    // What frame the served coordinates are in, for clients to check.
+    let (map_id, projection) = engine
+        .map()
+        .map_or((0, hatn_types::projection_kind::NONE), |m| {
+            (m.id, m.projection.kind())
+        });
     let mut send_heartbeat = |engine: &Engine<P>, last_source_seq: u64, skipped: u64| {
         hb_seq += 1;
         let s = engine.stats();
@@ -247,7 +258,8 @@ pub fn serve<P: Predictor>(
             skipped_snapshots: skipped,
             duplicate_snapshots: s.duplicate_snapshots,
             tracked_agents: engine.tracks().active() as u32,
-            _reserved: 0,
+            projection,
+            map_id,
         };
         if let Err(e) = ports.heartbeat.send_copy(beat) {
             tracing::warn!(error = ?e, "sending a heartbeat failed");
@@ -344,6 +356,7 @@ pub fn serve<P: Predictor>(
                 &Output {
                     ports: &ports,
                     instance,
+                    map_id,
                     announce: config.announce_frames,
                     clock_ns: &clock_ns,
                 },
@@ -429,6 +442,8 @@ struct Output<'a> {
     ports: &'a ports::Ports,
     /// This run's instance id, in every frame.
     instance: u64,
+    /// The map's identity, in every frame.
+    map_id: u64,
     /// Whether frames are announced before they are published (`announce_frames`).
     announce: bool,
     clock_ns: &'a dyn Fn() -> u64,
@@ -454,6 +469,7 @@ fn tick_and_publish<P: Predictor>(
     let Output {
         ports,
         instance,
+        map_id,
         announce,
         clock_ns,
     } = *output;
@@ -504,6 +520,7 @@ fn tick_and_publish<P: Predictor>(
         }
     };
     out.instance = instance;
+    out.map_id = map_id;
     let t_send = Instant::now();
     out.compute_ns = (t_send - received.at).as_nanos() as u64;
     out.input_wait_ns = received.waited.as_nanos() as u64;

@@ -22,7 +22,7 @@ use tracing_subscriber::EnvFilter;
 /// Exit status: 0 stopped by a signal; 2 bad command line; 78 bad configuration (the file,
 /// a value, the map or the model: restarting will not help); 69 the shared memory is not to
 /// be had (another hatnd serves the prefix, a service is held by another wire layout or left
-/// corrupted); 70 an internal error.
+/// corrupted, or iceoryx2's files belong to another user); 70 an internal error.
 #[derive(Debug, Parser)]
 #[command(name = "hatnd", version)]
 struct Args {
@@ -106,8 +106,19 @@ fn main_inner(args: &Args) -> Result<(), Failure> {
         .map_err(Failure::Config)?;
     let loaded = service::load(config).map_err(Failure::Config)?;
     if args.check {
+        // The user hatnd runs as must own iceoryx2's files, as it will when serving.
+        hatn_types::access::check().map_err(|e| Failure::Unavailable(e.into()))?;
         let toml = loaded.config.to_toml().map_err(Failure::Config)?;
         print!("{toml}");
+        if let Some(m) = &loaded.map {
+            // What clients expect (hatn_client::ClientConfig::expect_map); a comment, so the
+            // output stays a file --config takes.
+            println!(
+                "# map_id {} (projection {})",
+                hatn_types::map_id_hex(m.id),
+                m.projection
+            );
+        }
         return Ok(());
     }
     service::run(

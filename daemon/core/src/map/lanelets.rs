@@ -167,6 +167,11 @@ pub fn build(name: &str, doc: &OsmDoc) -> Result<Map, MapError> {
         min,
         max,
         origin: doc.origin,
+        projection: doc
+            .projection
+            .clone()
+            .unwrap_or(super::Projection::Utm { origin: doc.origin }),
+        id: 0,
     })
 }
 

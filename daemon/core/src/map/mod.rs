@@ -18,7 +18,8 @@ use glam::DVec2;
 use crate::frenet::Polyline;
 
 pub use conflicts::{ConflictKind, ConflictPoint};
-pub use osm::{MapError, Origin};
+pub use osm::MapError;
+pub use projection::{Origin, Projection, ProjectionSetting};
 
 /// Index of a lanelet in [`Map::lanelets`].
 pub type LaneletIdx = usize;
@@ -214,19 +215,45 @@ pub struct Map {
     /// Bounding box of everything drawn.
     pub min: DVec2,
     pub max: DVec2,
-    /// Lat/lon (degrees) of the local frame's origin (see [`Origin`]).
+    /// Lat/lon (degrees) of the local frame's (0, 0), where the projection has one (NaN for
+    /// [`Projection::Local`]).
     pub origin: (f64, f64),
+    /// How the nodes' lat/lon became metres.
+    pub projection: Projection,
+    /// The map's identity ([`map_id`] of the file and the projection), which hatnd's heartbeat
+    /// and frames carry.
+    pub id: u64,
+}
+
+/// The identity of a map: the first 8 bytes (big-endian) of SHA-256 over the file's bytes, a
+/// zero byte and the projection's [`Projection::canonical`] text; never 0, the id of "no map".
+pub fn map_id(file: &[u8], projection: &Projection) -> u64 {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(file);
+    h.update([0u8]);
+    h.update(projection.canonical().as_bytes());
+    let d = h.finalize();
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&d[..8]);
+    u64::from_be_bytes(first).max(1)
 }
 
 impl Map {
-    /// Reads and routes a Lanelet2 OSM file, the origin taken from the map ([`Origin::Auto`]:
-    /// lat/lon (0, 0) for INTERACTION maps, as their tools project them).
+    /// Reads and routes a Lanelet2 OSM file in the projection it states ([`ProjectionSetting::
+    /// Auto`]: UTM at lat/lon (0, 0) for INTERACTION maps, as their tools project them).
     pub fn load(path: &Path) -> Result<Self, MapError> {
-        Self::load_with(path, Origin::Auto)
+        Self::load_with(path, ProjectionSetting::Auto)
     }
 
-    /// [`Self::load`] with the projection origin given.
-    pub fn load_with(path: &Path, origin: Origin) -> Result<Self, MapError> {
+    /// [`Self::load`] with the projection (or only its origin, an [`Origin`]) given. With
+    /// [`ProjectionSetting::Auto`] a `map_projector_info.yaml` beside the file (Autoware's
+    /// convention) states the projection first.
+    pub fn load_with(
+        path: &Path,
+        projection: impl Into<ProjectionSetting>,
+    ) -> Result<Self, MapError> {
+        let setting = projection.into();
         let text = std::fs::read_to_string(path).map_err(|e| MapError::Io {
             path: path.display().to_string(),
             source: e,
@@ -235,19 +262,57 @@ impl Map {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "map".to_owned());
-        Self::from_osm_str_with(&name, &text, origin).map_err(|e| e.in_file(path))
+        let info = match (&setting, path.parent()) {
+            (ProjectionSetting::Auto, Some(dir)) => {
+                let info_path = dir.join(projection::PROJECTOR_INFO_FILE);
+                match std::fs::read_to_string(&info_path) {
+                    Ok(t) => Some(projection::parse_projector_info(&t).map_err(|problem| {
+                        MapError::ProjectorInfo {
+                            path: info_path.display().to_string(),
+                            problem,
+                        }
+                    })?),
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+                    Err(e) => {
+                        return Err(MapError::Io {
+                            path: info_path.display().to_string(),
+                            source: e,
+                        });
+                    }
+                }
+            }
+            _ => None,
+        };
+        Self::parse(&name, &text, &setting, info.as_ref()).map_err(|e| e.in_file(path))
     }
 
     /// Parses and routes a Lanelet2 OSM document.
     pub fn from_osm_str(name: &str, text: &str) -> Result<Self, MapError> {
-        Self::from_osm_str_with(name, text, Origin::Auto)
+        Self::from_osm_str_with(name, text, ProjectionSetting::Auto)
     }
 
-    /// [`Self::from_osm_str`] with the projection origin given.
-    pub fn from_osm_str_with(name: &str, text: &str, origin: Origin) -> Result<Self, MapError> {
-        let doc = osm::parse_with(text, origin)?;
+    /// [`Self::from_osm_str`] with the projection (or its origin) given.
+    pub fn from_osm_str_with(
+        name: &str,
+        text: &str,
+        projection: impl Into<ProjectionSetting>,
+    ) -> Result<Self, MapError> {
+        Self::parse(name, text, &projection.into(), None)
+    }
+
+    fn parse(
+        name: &str,
+        text: &str,
+        setting: &ProjectionSetting,
+        info: Option<&ProjectionSetting>,
+    ) -> Result<Self, MapError> {
+        let doc = osm::parse_with(text, setting, info)?;
         let mut map = lanelets::build(name, &doc)?;
         map.origin = doc.origin;
+        if let Some(p) = &doc.projection {
+            map.id = map_id(text.as_bytes(), p);
+            map.projection = p.clone();
+        }
         map.reference_paths = paths::build(&map)?;
         map.paths_by_lanelet = vec![Vec::new(); map.lanelets.len()];
         for p in &map.reference_paths {

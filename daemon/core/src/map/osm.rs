@@ -4,7 +4,7 @@ use std::collections::HashMap;
 
 use glam::DVec2;
 
-use super::projection::Projector;
+use super::projection::{Projection, ProjectionSetting, Projector, parse_proj_tmerc};
 
 /// Why a map could not be loaded; every variant names the element at fault.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +22,10 @@ pub enum MapError {
     NoLanelets,
     #[error("map {path}: {inner}")]
     InFile { path: String, inner: Box<MapError> },
+    #[error("projection: {0}")]
+    Projection(String),
+    #[error("projector info {path}: {problem}")]
+    ProjectorInfo { path: String, problem: String },
 }
 
 impl MapError {
@@ -66,49 +70,16 @@ pub struct Relation {
 #[derive(Debug, Clone, Default)]
 pub struct OsmDoc {
     pub nodes: HashMap<i64, DVec2>,
-    /// The projection origin used, lat/lon degrees.
+    /// Lat/lon degrees of the local frame's (0, 0) where the projection has one (NaN for
+    /// [`Projection::Local`]).
     pub origin: (f64, f64),
+    /// The projection the nodes were placed with.
+    pub projection: Option<Projection>,
     pub ways: HashMap<i64, Way>,
     pub relations: HashMap<i64, Relation>,
     /// Ids in file order, so results do not depend on hash order.
     pub way_order: Vec<i64>,
     pub relation_order: Vec<i64>,
-}
-
-/// Where the local frame of a map has its origin.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum Origin {
-    /// From the map: its declared origin, else (0, 0) for maps drawn around it, else the
-    /// centre of its nodes.
-    #[default]
-    Auto,
-    /// This lat/lon, degrees (as Lanelet2's `UtmProjector(Origin({lat, lon}))`).
-    LatLon(f64, f64),
-}
-
-impl std::str::FromStr for Origin {
-    type Err = String;
-
-    /// `LAT,LON` in degrees, as `--origin` takes it.
-    fn from_str(v: &str) -> Result<Self, String> {
-        let (lat, lon) = v
-            .split_once(',')
-            .ok_or_else(|| format!("expected LAT,LON in degrees, got {v:?}"))?;
-        let num = |x: &str, what: &str, max: f64| -> Result<f64, String> {
-            let n: f64 = x
-                .trim()
-                .parse()
-                .map_err(|_| format!("{what} {x:?} is not a number"))?;
-            if !n.is_finite() || n.abs() > max {
-                return Err(format!("{what} {n} is outside +-{max} degrees"));
-            }
-            Ok(n)
-        };
-        Ok(Origin::LatLon(
-            num(lat, "latitude", 90.0)?,
-            num(lon, "longitude", 180.0)?,
-        ))
-    }
 }
 
 /// Nodes within this many degrees of lat/lon (0, 0) mark the INTERACTION convention: the maps
@@ -181,8 +152,104 @@ fn declared_origin(root: &roxmltree::Node) -> Option<(f64, f64)> {
     }
 }
 
-/// Parses OSM XML and projects every node to the local frame with origin `origin`.
-pub fn parse_with(text: &str, origin: Origin) -> Result<OsmDoc, MapError> {
+/// The `+proj=...` text of the map's `<geoReference>`, if it has one.
+fn geo_reference(root: &roxmltree::Node) -> Option<String> {
+    root.children()
+        .filter(|n| n.is_element() && n.has_tag_name("geoReference"))
+        .find_map(|el| {
+            el.attribute("v")
+                .map(str::to_owned)
+                .or_else(|| el.text().map(str::to_owned))
+        })
+}
+
+/// One node as read: lat/lon, and its `local_x`/`local_y` tags when it has both.
+struct RawNode {
+    id: i64,
+    lat: f64,
+    lon: f64,
+    local: Option<DVec2>,
+}
+
+/// The projection `setting` gives for this map: `info` is the `map_projector_info.yaml`
+/// beside the file, read by the caller (Autoware's convention), which [`ProjectionSetting::
+/// Auto`] follows first.
+fn resolve_projection(
+    setting: &ProjectionSetting,
+    info: Option<&ProjectionSetting>,
+    root: &roxmltree::Node,
+    nodes: &[RawNode],
+) -> Result<Projection, MapError> {
+    let with_local = nodes.iter().filter(|n| n.local.is_some()).count();
+    let utm_origin = || {
+        let ll: Vec<(f64, f64)> = nodes.iter().map(|n| (n.lat, n.lon)).collect();
+        Projection::Utm {
+            origin: resolve_origin(root, &ll),
+        }
+    };
+    let fixed = |s: &ProjectionSetting| -> Result<Option<Projection>, MapError> {
+        Ok(Some(match s {
+            ProjectionSetting::Auto | ProjectionSetting::Utm(None) => return Ok(None),
+            ProjectionSetting::Utm(Some(origin)) => Projection::Utm { origin: *origin },
+            &ProjectionSetting::Tmerc {
+                lat0,
+                lon0,
+                k0,
+                x0,
+                y0,
+            } => Projection::Tmerc {
+                lat0,
+                lon0,
+                k0,
+                x0,
+                y0,
+            },
+            ProjectionSetting::Mgrs(grid) => Projection::Mgrs { grid: grid.clone() },
+            ProjectionSetting::Local => {
+                if with_local < nodes.len() || nodes.is_empty() {
+                    return Err(MapError::Projection(format!(
+                        "local needs local_x and local_y on every node; {} of {} nodes have them",
+                        with_local,
+                        nodes.len()
+                    )));
+                }
+                Projection::Local
+            }
+        }))
+    };
+    match setting {
+        ProjectionSetting::Auto => {
+            if let Some(info) = info
+                && let Some(p) = fixed(info)?
+            {
+                return Ok(p);
+            }
+            if !nodes.is_empty() && with_local == nodes.len() {
+                return Ok(Projection::Local);
+            }
+            if let Some(text) = geo_reference(root)
+                && text.contains("+proj=tmerc")
+            {
+                let s = parse_proj_tmerc(&text)
+                    .map_err(|e| MapError::Projection(format!("the map's geoReference: {e}")))?;
+                if let Some(p) = fixed(&s)? {
+                    return Ok(p);
+                }
+            }
+            Ok(utm_origin())
+        }
+        ProjectionSetting::Utm(None) => Ok(utm_origin()),
+        other => Ok(fixed(other)?.unwrap_or_else(utm_origin)),
+    }
+}
+
+/// Parses OSM XML and projects every node to the local frame `setting` resolves to (`info`:
+/// the projector info beside the map file, if any).
+pub fn parse_with(
+    text: &str,
+    setting: &ProjectionSetting,
+    info: Option<&ProjectionSetting>,
+) -> Result<OsmDoc, MapError> {
     let xml = roxmltree::Document::parse(text).map_err(|e| MapError::Xml(e.to_string()))?;
     let root = xml.root_element();
     if root.tag_name().name() != "osm" {
@@ -191,7 +258,7 @@ pub fn parse_with(text: &str, origin: Origin) -> Result<OsmDoc, MapError> {
             root.tag_name().name()
         )));
     }
-    let mut raw_nodes: Vec<(i64, f64, f64)> = Vec::new();
+    let mut raw_nodes: Vec<RawNode> = Vec::new();
     for el in root.children().filter(|n| n.has_tag_name("node")) {
         let id = id_of(&el, "node")?;
         let lat = float_attr(&el, "lat", "node", id)?;
@@ -202,23 +269,34 @@ pub fn parse_with(text: &str, origin: Origin) -> Result<OsmDoc, MapError> {
                 format!("lat/lon ({lat}, {lon}) is not on the earth"),
             ));
         }
-        raw_nodes.push((id, lat, lon));
+        let local = local_xy(&el, id)?;
+        raw_nodes.push(RawNode {
+            id,
+            lat,
+            lon,
+            local,
+        });
     }
-    let origin = match origin {
-        Origin::LatLon(lat, lon) => (lat, lon),
-        Origin::Auto => {
-            let ll: Vec<(f64, f64)> = raw_nodes.iter().map(|&(_, la, lo)| (la, lo)).collect();
-            resolve_origin(&root, &ll)
-        }
+    let projection = resolve_projection(setting, info, &root, &raw_nodes)?;
+    let projector = Projector::new(&projection);
+    let origin = match &projection {
+        Projection::Utm { origin } => *origin,
+        Projection::Tmerc { lat0, lon0, .. } => (*lat0, *lon0),
+        Projection::Mgrs { .. } => projector.inverse(DVec2::ZERO),
+        Projection::Local => (f64::NAN, f64::NAN),
     };
-    let projector = Projector::with_origin(origin.0, origin.1);
     let mut doc = OsmDoc {
         origin,
         ..OsmDoc::default()
     };
-    for &(id, lat, lon) in &raw_nodes {
-        doc.nodes.insert(id, projector.forward(lat, lon));
+    for n in &raw_nodes {
+        let p = match (&projection, n.local) {
+            (Projection::Local, Some(p)) => p,
+            _ => projector.forward(n.lat, n.lon),
+        };
+        doc.nodes.insert(n.id, p);
     }
+    doc.projection = Some(projection);
     for el in root.children().filter(|n| n.is_element()) {
         match el.tag_name().name() {
             "node" => {}
@@ -325,6 +403,38 @@ fn float_attr(el: &roxmltree::Node, name: &str, what: &str, id: i64) -> Result<f
         ));
     }
     Ok(v)
+}
+
+/// A node's `local_x`/`local_y` (Autoware's), when it has both; one without the other, or a
+/// value that is not a finite number, is an error.
+fn local_xy(el: &roxmltree::Node, id: i64) -> Result<Option<DVec2>, MapError> {
+    let (mut x, mut y) = (None, None);
+    for t in el.children().filter(|n| n.has_tag_name("tag")) {
+        let slot = match t.attribute("k") {
+            Some("local_x") => &mut x,
+            Some("local_y") => &mut y,
+            _ => continue,
+        };
+        let raw = t.attribute("v").unwrap_or_default();
+        let v: f64 = raw.trim().parse().map_err(|_| {
+            MapError::element(format!("node {id}"), format!("tag {raw:?} is not a number"))
+        })?;
+        if !v.is_finite() {
+            return Err(MapError::element(
+                format!("node {id}"),
+                "local_x/local_y is not finite",
+            ));
+        }
+        *slot = Some(v);
+    }
+    match (x, y) {
+        (Some(x), Some(y)) => Ok(Some(DVec2::new(x, y))),
+        (None, None) => Ok(None),
+        _ => Err(MapError::element(
+            format!("node {id}"),
+            "has one of local_x and local_y without the other",
+        )),
+    }
 }
 
 fn tags_of(el: &roxmltree::Node) -> HashMap<String, String> {

@@ -398,3 +398,116 @@ fn reproject(text: &str, from: &Projector, to: &Projector) -> String {
         .collect::<Vec<_>>()
         .join("\n")
 }
+
+#[test]
+fn local_x_and_local_y_are_taken_as_given() {
+    use super::{Projection, ProjectionSetting};
+    let text = crossing().text();
+    // Tags 5 km from where the lat/lon would put each node: the tags win.
+    let tagged = with_local_tags(&text, DVec2::new(5000.0, -5000.0));
+    let map = Map::from_osm_str("m", &tagged).unwrap();
+    assert_eq!(map.projection, Projection::Local);
+    let plain = Map::from_osm_str("m", &text).unwrap();
+    assert!((map.min - plain.min - DVec2::new(5000.0, -5000.0)).length() < 1e-6);
+    // Asked for UTM, the tags are ignored.
+    let utm = Map::from_osm_str_with("m", &tagged, ProjectionSetting::Utm(None)).unwrap();
+    assert!((utm.min - plain.min).length() < 1e-9);
+    // Some nodes tagged, others not: not a local map; asked for one, an error.
+    let mut lines: Vec<&str> = tagged.lines().collect();
+    let last = lines.iter().rposition(|l| l.contains("<node")).unwrap();
+    lines[last] = text.lines().nth(last).unwrap();
+    let partly = lines.join("\n");
+    assert!(matches!(
+        Map::from_osm_str("m", &partly).unwrap().projection,
+        Projection::Utm { .. }
+    ));
+    let e = Map::from_osm_str_with("m", &partly, ProjectionSetting::Local).unwrap_err();
+    assert!(e.to_string().contains("local_x"), "{e}");
+    let half = text.replacen("/>", "><tag k=\"local_x\" v=\"1\"/></node>", 1);
+    let e = Map::from_osm_str("m", &half).unwrap_err();
+    assert!(e.to_string().contains("without the other"), "{e}");
+}
+
+/// `text` with `local_x`/`local_y` tags on every node: its position plus `shift`.
+fn with_local_tags(text: &str, shift: DVec2) -> String {
+    let p = Projector::default();
+    text.lines()
+        .map(|line| {
+            let (Some(a), Some(b)) = (line.find("lat=\""), line.find("lon=\"")) else {
+                return line.to_owned();
+            };
+            let num = |from_idx: usize| -> f64 {
+                let rest = &line[from_idx + 5..];
+                rest[..rest.find('"').unwrap()].parse().unwrap()
+            };
+            let xy = p.forward(num(a), num(b)) + shift;
+            format!(
+                "{}><tag k=\"local_x\" v=\"{}\"/><tag k=\"local_y\" v=\"{}\"/></node>",
+                line.trim_end().trim_end_matches("/>"),
+                xy.x,
+                xy.y
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn autowares_projector_info_beside_the_file_states_the_projection() {
+    use super::{Projection, ProjectionSetting};
+    use crate::map::projection::MgrsGrid;
+    // The crossing drawn in Tokyo's 54SUE square, with its lat/lon; the yaml says MGRS.
+    let grid: MgrsGrid = "54SUE".parse().unwrap();
+    let mgrs = Projector::new(&Projection::Mgrs { grid: grid.clone() });
+    let text = reproject(&crossing().text(), &Projector::default(), &mgrs);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lanelet2_map.osm");
+    std::fs::write(&path, &text).unwrap();
+    // Without the yaml: UTM about the middle of the nodes.
+    let utm = Map::load(&path).unwrap();
+    assert!(matches!(utm.projection, Projection::Utm { .. }));
+    std::fs::write(
+        dir.path().join("map_projector_info.yaml"),
+        "projector_type: MGRS\nvertical_datum: WGS84\nmgrs_grid: 54SUE\n",
+    )
+    .unwrap();
+    let map = Map::load(&path).unwrap();
+    assert_eq!(map.projection, Projection::Mgrs { grid });
+    let plain = Map::from_osm_str("m", &crossing().text()).unwrap();
+    assert!((map.min - plain.min).length() < 0.01, "{}", map.min);
+    assert_ne!(map.id, utm.id);
+    // --projection wins over the yaml.
+    let over = Map::load_with(&path, ProjectionSetting::Utm(None)).unwrap();
+    assert_eq!(over.projection, utm.projection);
+    assert_eq!(over.id, utm.id);
+    // A yaml that says nothing usable is an error naming it.
+    std::fs::write(
+        dir.path().join("map_projector_info.yaml"),
+        "projector_type: LocalCartesian\n",
+    )
+    .unwrap();
+    let e = Map::load(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("map_projector_info.yaml") && e.contains("LocalCartesian"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_map_id_is_the_file_and_the_projection() {
+    use super::ProjectionSetting;
+    let text = crossing().text();
+    let a = Map::from_osm_str("a", &text).unwrap();
+    let b = Map::from_osm_str("b", &text).unwrap();
+    assert_eq!(a.id, b.id);
+    assert_ne!(a.id, 0);
+    // The same projection stated another way is the same map.
+    let utm = Map::from_osm_str_with("a", &text, ProjectionSetting::Utm(Some((0.0, 0.0)))).unwrap();
+    assert_eq!(utm.id, a.id);
+    let moved =
+        Map::from_osm_str_with("a", &text, ProjectionSetting::Utm(Some((0.0, 0.001)))).unwrap();
+    assert_ne!(moved.id, a.id);
+    // Another file (the same roads, other bytes) is another map.
+    let other = Map::from_osm_str("a", &text.replace('\n', "\n ")).unwrap();
+    assert_ne!(other.id, a.id);
+}

@@ -25,6 +25,11 @@ pub struct EvalArgs {
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
     pub origin: Option<hatn_core::map::Origin>,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION", conflicts_with = "origin")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// Track files, or directories of them (their *.csv files, in name order).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,
@@ -91,8 +96,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         ),
         None => None,
     };
-    let map = Map::load_with(&args.map, args.origin.unwrap_or_default())
-        .with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(
+        &args.map,
+        crate::cli::projection(args.origin, &args.projection),
+    )
+    .with_context(|| format!("loading map {}", args.map.display()))?;
     let recordings =
         read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
     if let (true, Some(dir)) = (args.speed, &args.model) {

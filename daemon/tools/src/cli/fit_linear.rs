@@ -23,6 +23,11 @@ pub struct FitLinearArgs {
     /// Lanelet2 map (.osm) of the recordings.
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// The model's training recordings (files, or directories of *.csv).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,
@@ -43,8 +48,8 @@ pub fn run(args: FitLinearArgs) -> anyhow::Result<()> {
     config.edn.linear = true;
     config.edn.linear_blend = blend;
     config.validate().context("--blend")?;
-    let map =
-        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(&args.map, args.projection.clone().unwrap_or_default())
+        .with_context(|| format!("loading map {}", args.map.display()))?;
     let recs =
         read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
     let train = super::train::dataset(&map, &recs, config.train.stride, "train", false);

@@ -23,6 +23,11 @@ pub struct InspectArgs {
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
     pub origin: Option<hatn_core::map::Origin>,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION", conflicts_with = "origin")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// INTERACTION track files, or directories of them (their *.csv, in name order).
     #[arg(long, required = true, num_args = 1..)]
     pub tracks: Vec<PathBuf>,
@@ -92,6 +97,10 @@ struct Report {
     paths_without_vehicles: Vec<u32>,
     /// Lat/lon (degrees) of the map frame's origin.
     origin_lat_lon: (f64, f64),
+    /// How the map was projected (a `--projection` value that gives it again).
+    projection: String,
+    /// The map's identity, as hatnd's heartbeat carries it and clients expect it.
+    map_id: String,
     /// Largest |curvature| over all reference paths, 1/m.
     path_max_curvature_1pm: f64,
     /// Largest distance of a lanelet centreline from its smoothed reference path, metres.
@@ -106,8 +115,11 @@ struct Report {
 }
 
 pub fn run(args: InspectArgs) -> anyhow::Result<()> {
-    let map =
-        Map::load_with(&args.map, args.origin.unwrap_or_default()).context("loading the map")?;
+    let map = Map::load_with(
+        &args.map,
+        crate::cli::projection(args.origin, &args.projection),
+    )
+    .context("loading the map")?;
     let recs = read_recordings(&args.tracks, &ReadOptions::default()).context("reading tracks")?;
     let report = inspect(&map, &recs, args.stride);
     if args.json {
@@ -219,6 +231,8 @@ fn inspect(map: &Map, recs: &[hatn_core::data::Recording], stride: usize) -> Rep
             .collect(),
         vehicles_per_path,
         origin_lat_lon: map.origin,
+        projection: map.projection.to_string(),
+        map_id: hatn_types::map_id_hex(map.id),
         path_max_curvature_1pm: map
             .reference_paths
             .iter()
@@ -249,6 +263,7 @@ fn print_text(r: &Report) {
         "map {}: {} lanelets, {} reference paths ({} of them lanes of two-lane lanelets), {} conflict points",
         r.map, r.lanelets, r.reference_paths, r.lane_paths, r.conflict_points
     );
+    println!("projection {}, map id {}", r.projection, r.map_id);
     println!(
         "{} recordings, {} vehicles ({} frames), {} windows at stride {}",
         r.recordings, r.vehicles, r.vehicle_frames, r.windows, r.stride
@@ -377,6 +392,7 @@ mod tests {
             json: true,
             stride: 10,
             origin: None,
+            projection: None,
         })
         .unwrap_err();
         let msg = format!("{err:#}");
@@ -393,6 +409,7 @@ mod tests {
             json: true,
             stride: 10,
             origin: None,
+            projection: None,
         })
         .unwrap_err();
         let msg = format!("{err:#}");

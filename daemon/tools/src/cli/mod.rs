@@ -53,6 +53,23 @@ pub fn parse_origin(v: &str) -> Result<hatn_core::map::Origin, String> {
     v.parse()
 }
 
+/// `--projection` (see hatnd's): how a map's lat/lon become metres.
+pub fn parse_projection(v: &str) -> Result<hatn_core::map::ProjectionSetting, String> {
+    v.parse()
+}
+
+/// The projection `--origin` or `--projection` asks for (clap lets only one be given).
+pub fn projection(
+    origin: Option<hatn_core::map::Origin>,
+    projection: &Option<hatn_core::map::ProjectionSetting>,
+) -> hatn_core::map::ProjectionSetting {
+    match (origin, projection) {
+        (_, Some(p)) => p.clone(),
+        (Some(o), None) => o.into(),
+        (None, None) => hatn_core::map::ProjectionSetting::Auto,
+    }
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Inspect(a) => inspect::run(a),

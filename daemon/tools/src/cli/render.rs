@@ -26,6 +26,11 @@ pub struct RenderArgs {
     /// INTERACTION maps, whose recordings are in that frame).
     #[arg(long, value_parser = crate::cli::parse_origin, value_name = "LAT,LON")]
     pub origin: Option<hatn_core::map::Origin>,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION", conflicts_with = "origin")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// INTERACTION recording (.csv).
     #[arg(long)]
     pub tracks: PathBuf,
@@ -61,8 +66,11 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     if !(200..=20_000).contains(&args.width) {
         bail!("--width must be 200..=20000 px, got {}", args.width);
     }
-    let map = Map::load_with(&args.map, args.origin.unwrap_or_default())
-        .with_context(|| "loading the map")?;
+    let map = Map::load_with(
+        &args.map,
+        crate::cli::projection(args.origin, &args.projection),
+    )
+    .with_context(|| "loading the map")?;
     let rec = read_recording(&args.tracks, &ReadOptions::default())
         .with_context(|| "reading the recording")?;
     let (first, last) = (rec.first_frame(), rec.last_frame());

@@ -39,6 +39,11 @@ pub struct ReplayArgs {
     /// Lanelet2 map (.osm) of the recording (decides the scored samples, as in `hatn eval`).
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// INTERACTION recording (.csv); files with several cases are replayed case after case.
     #[arg(long)]
     pub tracks: PathBuf,
@@ -505,8 +510,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         None => None,
     };
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let map =
-        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(&args.map, args.projection.clone().unwrap_or_default())
+        .with_context(|| format!("loading map {}", args.map.display()))?;
     // Scored as hatnd receives them (f32 on the wire), so that the offline runs below see the
     // same inputs as hatnd and any difference is the daemon's.
     let recs: Vec<Recording> = read_file(&args.tracks, &ReadOptions::default())

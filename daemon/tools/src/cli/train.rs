@@ -37,6 +37,11 @@ pub struct TrainArgs {
     /// Lanelet2 map (.osm) of the recordings.
     #[arg(long)]
     pub map: PathBuf,
+    /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
+    /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
+    /// --projection.
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// Training recordings (files, or directories of *.csv).
     #[arg(long, num_args = 1.., required = true)]
     pub tracks: Vec<PathBuf>,
@@ -209,8 +214,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     config.validate()?;
 
-    let map =
-        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(&args.map, args.projection.clone().unwrap_or_default())
+        .with_context(|| format!("loading map {}", args.map.display()))?;
     let train_recs =
         read_recordings(&args.tracks, &ReadOptions::default()).context("reading --tracks")?;
     let val_recs = read_recordings(&args.val, &ReadOptions::default()).context("reading --val")?;
