@@ -45,6 +45,9 @@ pub struct DemoArgs {
     /// Map of --tracks.
     #[arg(long)]
     pub map: Option<PathBuf>,
+    /// Projection of --map, as hatnd's --projection (hatnd gets the same) [default: auto]
+    #[arg(long, value_parser = crate::cli::parse_projection, value_name = "PROJECTION", requires = "map")]
+    pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// Publishing rate: frames per second, or `max`.
     #[arg(long, default_value = "max")]
     pub rate: Rate,
@@ -119,8 +122,8 @@ fn scene(args: &DemoArgs, out: &Path) -> anyhow::Result<DemoScene> {
         bail!("--tracks and --map go together");
     }
     if let (Some(tracks), Some(map_path)) = (&args.tracks, &args.map) {
-        let map =
-            Map::load(map_path).with_context(|| format!("loading map {}", map_path.display()))?;
+        let map = Map::load_with(map_path, args.projection.clone().unwrap_or_default())
+            .with_context(|| format!("loading map {}", map_path.display()))?;
         let recs = read_file(tracks, &ReadOptions::default())
             .with_context(|| format!("reading {}", tracks.display()))?;
         let name = format!("{} on {}", tracks.display(), map.name);
@@ -256,7 +259,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
 
     let prefix = format!("hatn-demo-{}", std::process::id());
-    let (mut daemon, how) = start_daemon(&prefix, map_path.as_deref(), model_dir.as_deref(), &[])?;
+    let projection = args
+        .projection
+        .as_ref()
+        .map(|p| format!("--projection={p}"));
+    let extra: Vec<&str> = projection.iter().map(String::as_str).collect();
+    let (mut daemon, how) =
+        start_daemon(&prefix, map_path.as_deref(), model_dir.as_deref(), &extra)?;
     let client = Client::connect(&ClientConfig {
         timeout: Duration::from_secs(20),
         ..ClientConfig::new(prefix.clone())
