@@ -3,7 +3,7 @@
 
 use super::Trajectory;
 use crate::data::{Track, TrackPoint};
-use crate::engine::cv_trajectory;
+use crate::kinematics::cv_trajectory;
 use crate::scene::motion::velocity;
 
 /// From observation `current` of `track`, at its velocity from observed positions

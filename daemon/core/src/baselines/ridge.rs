@@ -22,10 +22,10 @@ use glam::DVec2;
 use hatn_types::{T_F, T_H};
 
 use super::Trajectory;
-use super::linalg::{NotPositiveDefinite, cholesky, cholesky_solve};
 use crate::data::Track;
 use crate::frenet::{Frenet, Polyline};
 use crate::map::{Map, ReferencePath};
+use crate::numeric::linalg::{NotPositiveDefinite, cholesky, cholesky_solve};
 use crate::scene::TrackPath;
 use crate::scene::interaction::along_path;
 use crate::scene::motion::velocity;

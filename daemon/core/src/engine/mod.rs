@@ -10,7 +10,6 @@
 mod clock;
 mod learned;
 mod path_cv;
-pub mod path_follow;
 mod predictor;
 mod tracks;
 mod validate;
@@ -31,7 +30,7 @@ use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
 pub use learned::{HatnPredictor, PrepareWork, SlotScratch};
 pub use path_cv::PathCv;
-pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView, cv_trajectory};
+pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView};
 pub use tracks::{AgentTable, HISTORY_CAP, History, HistoryPoint, TrackedAgent};
 pub use validate::{
     Limits, SnapshotRejection, check_agent, check_header, is_plausible_motion, mark_duplicates,

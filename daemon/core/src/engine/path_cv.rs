@@ -3,7 +3,7 @@
 //! In [`Predictor::predict`] (on either of the tick's two threads) each vehicle's routes are
 //! inferred from its history ring with the same code `hatn eval --route inferred` uses
 //! ([`crate::scene::routes`]), merged into at most `MAX_MODES` modes, and each mode written with
-//! [`crate::engine::path_follow::follow_path`], the function `hatn eval`'s `path_cv` column
+//! [`crate::kinematics::path_follow::follow_path`], the function `hatn eval`'s `path_cv` column
 //! scores. Statuses:
 //! - a mode along a path: `ROUTE_INFERRED` (no `KINEMATIC_FALLBACK`: it uses the map; no
 //!   `MODEL`: nothing is learned), plus `SHORT_HISTORY` under `T_H` points;
@@ -15,9 +15,11 @@
 use glam::DVec2;
 use hatn_types::{AgentPrediction, DT_S, T_F, T_H, status};
 
-use super::path_follow::{DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan};
 use super::predictor::{ConstantVelocity, Predictor, TickView};
 use super::tracks::TrackedAgent;
+use crate::kinematics::path_follow::{
+    DEFAULT_LATERAL, Lateral, Motion, PathPlan, follow_path, plan,
+};
 use crate::map::Map;
 use crate::scene::routes::{ROUTE_HISTORY, RouteInference, RouteObs};
 

@@ -11,6 +11,7 @@ use glam::DVec2;
 use hatn_types::{AgentPrediction, Mode, NO_ROUTE, T_H, status};
 
 use super::tracks::TrackedAgent;
+use crate::kinematics::cv_trajectory;
 use crate::map::Map;
 
 /// One valid agent of this tick.
@@ -123,14 +124,6 @@ impl Default for ConstantVelocity {
 
 /// Largest gap between two history points a velocity is differenced over.
 const MAX_DIFFERENCE_GAP_NS: u64 = 500_000_000;
-
-/// The positions at `t + DT, ..., t + T_F DT` from `pos` at constant `vel`: the one
-/// constant-velocity extrapolation, served by [`ConstantVelocity`] and scored by `hatn eval`
-/// ([`crate::baselines::cv`]), so the two cannot drift apart.
-pub fn cv_trajectory(pos: DVec2, vel: DVec2) -> crate::Trajectory {
-    let dt = hatn_types::DT_S_F64;
-    std::array::from_fn(|k| pos + vel * ((k + 1) as f64 * dt))
-}
 
 impl ConstantVelocity {
     /// Writes one constant-velocity mode from `pos`, `vel` into `mode`.

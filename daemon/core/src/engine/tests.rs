@@ -545,7 +545,7 @@ mod path_cv {
         let now = v(b.x as f64, b.y as f64);
         let measured = vel.length();
         let s_now = line.project(now).s;
-        let tau = crate::engine::path_follow::CV_BLEND_TAU_S;
+        let tau = crate::kinematics::path_follow::CV_BLEND_TAU_S;
         let mut s = s_now;
         for (k, q) in m.points.iter().enumerate() {
             let t = (k + 1) as f64 * 0.1;

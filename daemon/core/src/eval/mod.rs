@@ -20,12 +20,14 @@ use crate::baselines::{
     fsm, idm,
 };
 use crate::data::{Window, windows};
-use crate::engine::path_follow::{DEFAULT_LATERAL, Motion, plan};
 use crate::frenet::Frenet;
+use crate::kinematics::path_follow::{DEFAULT_LATERAL, Motion, plan};
 use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
 use crate::scene::routes::{RouteInference, RouteTrail, observations, same_route_ahead};
 use crate::scene::{EgoScene, RouteMode, Routing, SceneConfig, SemanticGraph, build_scene};
+
+pub mod learned;
 
 pub use fit::{PathRow, assign_recording, fit_ridge, fit_ridge_path};
 pub use metrics::{ErrorAccumulator, ErrorSummary};

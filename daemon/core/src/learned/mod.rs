@@ -6,10 +6,8 @@
 pub mod adapt;
 pub mod calibration;
 pub mod config;
-pub mod eval;
 pub mod fallback;
 pub mod features;
-mod kernels;
 pub mod model;
 pub mod modes;
 pub mod net;

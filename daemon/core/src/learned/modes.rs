@@ -23,8 +23,8 @@ use super::model::LearnedModel;
 use super::net::{DecodeRow, Increments, Scratch, SgnOutput, ns_since};
 use crate::Trajectory;
 use crate::data::TrackPoint;
-use crate::engine::path_follow::plan;
 use crate::frenet::Frenet;
+use crate::kinematics::path_follow::plan;
 use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
 use crate::scene::routes::{

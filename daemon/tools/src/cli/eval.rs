@@ -6,13 +6,13 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use hatn_core::data::{ReadOptions, read_recordings};
+use hatn_core::eval::learned::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::eval::{
     EvalAccumulator, EvalConfig, EvalReport, assign_recording, evaluate_recording_with, fit_ridge,
 };
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::learned::calibration::{CALIBRATION_FILE, Calibration, Coverage};
-use hatn_core::learned::eval::{AdaptationScores, ModelColumn, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::{RouteMode, Routing};
 

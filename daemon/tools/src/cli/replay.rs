@@ -20,15 +20,15 @@ use serde::Serialize;
 use hatn_core::baselines::constant_velocity_observed;
 use hatn_core::data::windows::DEFAULT_STRIDE;
 use hatn_core::data::{ReadOptions, Recording, Window, read_recordings, windows};
-use hatn_core::engine::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
+use hatn_core::eval::learned::ModelColumn;
+use hatn_core::eval::learned::{AdaptationScores, score_adaptation};
 use hatn_core::eval::{
     ErrorAccumulator, ErrorSummary, EvalAccumulator, EvalConfig, Method, assign_recording,
     evaluate_recording_with, future,
 };
+use hatn_core::kinematics::path_follow::{DEFAULT_LATERAL, Motion, primary_trajectory};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
-use hatn_core::learned::eval::ModelColumn;
-use hatn_core::learned::eval::{AdaptationScores, score_adaptation};
 use hatn_core::map::Map;
 use hatn_core::scene::Routing;
 use hatn_core::scene::motion::velocity;

@@ -1,7 +1,7 @@
 //! The MEKF_λ of one vehicle's output layer (see the module above for the update it runs).
 
 use super::{MAX_DRIFT, MAX_ERROR_M, MAX_TAU, MekfConfig};
-use crate::baselines::linalg::{cholesky, cholesky_solve};
+use crate::numeric::linalg::{cholesky, cholesky_solve};
 
 /// One vehicle's filter.
 #[derive(Debug, Clone)]
@@ -95,7 +95,7 @@ impl Mekf {
     /// whose Jacobian was `h` (`m × n`, row-major).
     pub fn update(&mut self, h: &[f32], e: &[f32]) -> Update {
         #[cfg(target_arch = "x86_64")]
-        if crate::learned::kernels::wide() {
+        if crate::numeric::kernels::wide() {
             // SAFETY: the CPU has AVX2 and FMA, checked just above.
             return unsafe { self.update_wide(h, e) };
         }

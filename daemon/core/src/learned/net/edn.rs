@@ -5,11 +5,11 @@
 use hatn_types::{T_F, T_H};
 
 use super::super::features::{EDN_IN, GOAL_SCALE};
-use super::super::kernels::{dot, matmul_add, tanh_in_place};
 use super::super::weights::WeightFile;
 #[cfg(test)]
 use super::GATES;
 use super::{DECODER_IN, Gru, Linear, RESIDUAL_SCALE, Scratch};
+use crate::numeric::kernels::{dot, matmul_add, tanh_in_place};
 
 /// The Encoder-Decoder Network (see `hatn-model`'s `net` module).
 #[derive(Debug, Clone)]
@@ -611,7 +611,7 @@ fn gru_tangent(
     dgh: &[f32],
     dh: &mut [f32],
 ) {
-    use super::super::kernels::{sigmoid, tanh};
+    use crate::numeric::kernels::{sigmoid, tanh};
     let n = h_prev.len();
     for q in 0..n {
         let z = sigmoid(gx[q] + gh[q]);

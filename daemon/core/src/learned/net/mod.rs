@@ -22,7 +22,7 @@ pub const DECODER_IN: usize = 4;
 /// Most GMM components a served model may have (fixed-size outputs).
 pub const MAX_COMPONENTS: usize = 8;
 
-use super::kernels::{dot, exp, gru_update, matmul_add, tanh_in_place};
+use crate::numeric::kernels::{dot, exp, gru_update, matmul_add, tanh_in_place};
 
 /// A dense layer, `y = x W + b`.
 #[derive(Debug, Clone)]

@@ -2,8 +2,8 @@
 //! [`scene_modes`], the call hatnd makes; and `hatn eval --adapt`'s replay with online
 //! adaptation.
 
+use super::{ErrorAccumulator, LearnedOutput, LearnedPredictor, future};
 use crate::data::Window;
-use crate::eval::{ErrorAccumulator, LearnedOutput, LearnedPredictor, future};
 use crate::frenet::Frenet;
 use crate::map::PathId;
 use crate::scene::{EgoScene, Routing, SceneConfig, SemanticGraph, build_scene};
@@ -12,16 +12,16 @@ use glam::DVec2;
 
 use std::collections::VecDeque;
 
-use super::adapt::{MekfConfig, Replay, Update, VehicleAdaptation};
-use super::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_frame};
-use super::features::decode;
-use super::modes::Adapting;
 use crate::Trajectory;
+use crate::learned::adapt::{MekfConfig, Replay, Update, VehicleAdaptation};
+use crate::learned::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_frame};
+use crate::learned::features::decode;
+use crate::learned::modes::Adapting;
 use hatn_types::T_F;
 
-use super::model::LearnedModel;
-use super::modes::{ModeBuffers, ModeSet, scene_modes};
-use super::net::{FallbackServing, Scratch};
+use crate::learned::model::LearnedModel;
+use crate::learned::modes::{ModeBuffers, ModeSet, scene_modes};
+use crate::learned::net::{FallbackServing, Scratch};
 use hatn_types::T_H;
 
 pub struct ModelColumn<'a> {
@@ -251,7 +251,7 @@ pub fn score_adaptation(
     let map = routing.map;
     let stride = stride.max(1) as i64;
     let base_layer = model.edn.output_parameters();
-    let tau = mekf.tau.clamp(1, super::adapt::MAX_TAU);
+    let tau = mekf.tau.clamp(1, crate::learned::adapt::MAX_TAU);
     let mut s = Scratch::default();
     let mut routes = ModeBuffers::default();
     let mut modes = ModeSet::default();
