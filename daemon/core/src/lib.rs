@@ -1,28 +1,28 @@
-//! hatn-core: the HATN predictor's core, with no IPC, no plotting and no training.
-//!
-//! Modules follow the data flow, in the order data passes through them:
-//! `map` (Lanelet2 -> lanelets, reference paths, conflict points) -> `frenet` (Cartesian <->
-//! Frenet along a path) -> `data` (INTERACTION recordings, sample windows) -> `scene` (routes,
-//! Dynamic Insertion Areas, semantic graphs) -> `kinematics` (constant velocity, constant speed
-//! along a path) -> `baselines` and `learned` (the paper's comparison methods; the served
-//! networks) -> `eval` (the protocol) and `engine` (one tick: snapshot -> histories -> routes ->
-//! predictions -> frame); `numeric` (dense kernels, Cholesky) and `ring` (the fixed ring pasts
-//! are kept in) sit below them all, and no module imports one after it but `map`, which
-//! takes `frenet`'s polylines. The `hatnd` crate serves the engine over iceoryx2; the `hatn`
-//! tools crate adds simulation, rendering and the command line. See docs/ARCHITECTURE.md.
+//! hatn-core: the top layer of HATN's predictor without IPC, plotting or training: the CSV
+//! reader of INTERACTION recordings, the paper's comparison methods (`baselines`) and its
+//! evaluation protocol (`eval`), and every layer below under one name, so the tools and tests
+//! see one crate. The layers are crates of their own, which Cargo keeps in order:
+//! `hatn-geometry` (`map`, `frenet`, `numeric`, `ring`) <- `hatn-scene` (`data`, `scene`,
+//! `kinematics`) <- `hatn-learned` (`learned`) <- `hatn-engine` (`engine`); `baselines` and `eval`
+//! are this crate's. `hatnd` links the engine and what is below it only. See
+//! docs/ARCHITECTURE.md.
 
 pub mod baselines;
-pub mod data;
-pub mod engine;
 pub mod eval;
-pub mod frenet;
-pub mod kinematics;
-pub mod learned;
-pub mod map;
-pub mod numeric;
-pub mod ring;
-pub mod scene;
+mod reader;
 
-/// T_F predicted positions, one per future step (t + 0.1 s, ..., t + 3 s), map frame, metres:
-/// what every predictor, served or baseline, returns.
-pub type Trajectory = [glam::DVec2; hatn_types::T_F];
+pub use hatn_engine as engine;
+pub use hatn_geometry::{Trajectory, frenet, map, numeric, ring};
+pub use hatn_learned as learned;
+pub use hatn_scene::{kinematics, scene};
+
+/// INTERACTION recordings: tracks, sample windows, splits, offline path assignment
+/// (`hatn-scene`'s `data`), and reading them from CSV files.
+pub mod data {
+    pub use hatn_scene::data::*;
+
+    pub use crate::reader::{
+        DataError, ReadOptions, case_track_id, expand_paths, parse_csv, read_file, read_recording,
+        read_recordings,
+    };
+}

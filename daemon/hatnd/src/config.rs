@@ -14,9 +14,9 @@ use std::time::Duration;
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
-use hatn_core::engine::{EngineConfig, Limits};
-use hatn_core::learned::adapt::MekfConfig;
-use hatn_core::map::{Origin, ProjectionSetting};
+use hatn_engine::{EngineConfig, Limits};
+use hatn_geometry::map::{Origin, ProjectionSetting};
+use hatn_learned::adapt::MekfConfig;
 
 /// Every setting, all optional: unset means "take it from the next layer".
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize, clap::Args)]

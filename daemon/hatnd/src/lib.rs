@@ -54,11 +54,9 @@ pub fn is_unavailable(e: &anyhow::Error) -> bool {
     e.chain().any(|c| c.is::<Unavailable>())
 }
 
-use hatn_core::engine::{
-    ConstantVelocity, Engine, HatnPredictor, PathCv, Predictor, SnapshotRejection,
-};
-use hatn_core::learned::LearnedModel;
-use hatn_core::map::Map;
+use hatn_engine::{ConstantVelocity, Engine, HatnPredictor, PathCv, Predictor, SnapshotRejection};
+use hatn_geometry::map::Map;
+use hatn_learned::LearnedModel;
 
 /// Everything hatnd loads before it opens any IPC; a failure here is the one line it refuses
 /// to start with.

@@ -20,7 +20,7 @@ pub const MAX_CLIENTS: usize = 32;
 /// Perception writers at once (the perception stack, replay tools).
 pub const MAX_PERCEPTION_WRITERS: usize = 8;
 /// iceoryx2 nodes (processes) per service, counting dead ones not yet cleaned up; not the
-/// semantic graph's nodes (`hatn_core::scene::MAX_NODES`).
+/// semantic graph's nodes (`hatn_scene::scene::MAX_NODES`).
 const MAX_IPC_NODES: usize = 4 * MAX_CLIENTS;
 
 pub struct Ports {

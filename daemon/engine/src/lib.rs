@@ -1,4 +1,6 @@
-//! One tick: snapshot -> validation -> histories -> prediction -> frame, independent of IPC.
+//! hatn-engine: one tick: snapshot -> validation -> histories -> prediction -> frame,
+//! independent of IPC (the `hatnd` crate serves it). Above `hatn-learned`; knows nothing of the
+//! baselines, evaluation or the CSV reader.
 //!
 //! [`Engine::tick`] reads a [`PerceptionSnapshot`] and writes a [`PredictionFrame`] in place
 //! (the service hands it the loaned shared-memory frame). Everything the hot path touches is
@@ -8,7 +10,7 @@
 //! `ROUTE_INFERRED`); SGN/EDN/MEKF plug in behind the same trait, using [`TickView::map`].
 
 mod clock;
-mod learned;
+mod learned_predictor;
 mod path_cv;
 mod predictor;
 mod tracks;
@@ -28,7 +30,10 @@ use hatn_types::{
 
 use crate::map::Map;
 use clock::{ClockVerdict, PerceptionClock};
-pub use learned::{HatnPredictor, PrepareWork, SlotScratch};
+pub use hatn_geometry::{Trajectory, frenet, map, ring};
+pub use hatn_learned as learned;
+pub use hatn_scene::{data, kinematics, scene};
+pub use learned_predictor::{HatnPredictor, PrepareWork, SlotScratch};
 pub use path_cv::PathCv;
 pub use predictor::{ConstantVelocity, CvVelocity, Predictor, TickAgent, TickView};
 pub use tracks::{AgentTable, HISTORY_CAP, History, HistoryPoint, TrackedAgent};

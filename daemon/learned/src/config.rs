@@ -43,7 +43,8 @@ fn yes() -> bool {
 }
 
 /// What the EDN decoder is told of the intention (the paper's Table 4 ablation).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum IntentionSignal {
     /// Neither the goal nor the decoding step.

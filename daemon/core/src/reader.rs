@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use glam::DVec2;
 use hatn_types::AgentKind;
 
-use super::{Recording, Track, TrackPoint};
+use crate::data::{Recording, Track, TrackPoint};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {

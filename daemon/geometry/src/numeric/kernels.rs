@@ -61,7 +61,7 @@ const GATE_CLAMP: f32 = 20.0;
 
 /// Whether this CPU runs the AVX2 builds (std caches the detection).
 #[cfg(target_arch = "x86_64")]
-pub(crate) fn wide() -> bool {
+pub fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 

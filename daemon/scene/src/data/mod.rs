@@ -1,9 +1,9 @@
-//! INTERACTION recordings: CSV reader, tracks, sample windows, splits, offline path assignment.
+//! INTERACTION recordings: tracks, sample windows, splits, offline path assignment (the CSV
+//! reader is `hatn-core`'s `data`).
 
 pub mod assign;
 pub mod footprint;
 pub mod kinematics;
-mod reader;
 /// Small hand-made maps, for the tests of this crate and of the crates built on it.
 #[doc(hidden)]
 pub mod test_map;
@@ -14,10 +14,6 @@ use std::path::PathBuf;
 use glam::DVec2;
 use hatn_types::AgentKind;
 
-pub use reader::{
-    DataError, ReadOptions, case_track_id, expand_paths, parse_csv, read_file, read_recording,
-    read_recordings,
-};
 pub use windows::{Window, windows};
 
 /// One observation of one agent.

@@ -132,7 +132,7 @@ impl MekfConfig {
 
 #[cfg(test)]
 pub(crate) mod test_support {
-    use crate::learned::net::OUTPUT_SCALE;
+    use crate::net::OUTPUT_SCALE;
 
     /// The Jacobian (2 × n) of `y = s (Wᵀ a + b)` with respect to `(W, b)`.
     pub(crate) fn layer_jacobian(a: &[f32]) -> Vec<f32> {

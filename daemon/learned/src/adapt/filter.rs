@@ -382,8 +382,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learned::adapt::test_support::layer_jacobian;
-    use crate::learned::net::OUTPUT_SCALE;
+    use crate::adapt::test_support::layer_jacobian;
+    use crate::net::OUTPUT_SCALE;
     use hatn_types::T_F;
 
     /// A linear "first step" y = s (Wᵀ a + b) with a known true layer: the filter started from
@@ -439,8 +439,8 @@ mod tests {
     /// the true layer, its short-term error falls tenfold within a few dozen corrections.
     #[test]
     fn recovers_a_perturbed_decoder_output_layer_over_three_steps() {
-        use crate::learned::features::EDN_IN;
-        use crate::learned::net::{Scratch, random_edn};
+        use crate::features::EDN_IN;
+        use crate::net::{Scratch, random_edn};
         use hatn_types::{T_F, T_H};
         let (edn, history) = random_edn(8, 6, 5);
         let truth = edn.output_parameters();

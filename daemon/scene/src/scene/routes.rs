@@ -133,7 +133,8 @@ impl RouteTrail {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum RouteMode {
     /// Each vehicle's true path (offline assignment of its whole track).
     Oracle,

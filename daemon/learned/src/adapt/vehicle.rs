@@ -5,8 +5,8 @@ use glam::DVec2;
 
 use super::{MAX_TAU, Mekf, MekfConfig, Update};
 use crate::frenet::Frenet;
-use crate::learned::net::{Edn, Increments, Scratch};
 use crate::map::{Map, PathId};
+use crate::net::{Edn, Increments, Scratch};
 
 /// A prediction waiting for its τ observations.
 #[derive(Debug, Clone)]
@@ -125,7 +125,7 @@ impl VehicleAdaptation {
     /// H P Hᵀ + R at the last correction. It shrinks as the filter learns the vehicle (P
     /// falls along the directions its errors excite) and depends on the decoder's state
     /// through H. What the served `sigma` scales with
-    /// ([`crate::learned::calibration::Calibration::sigma_into`]); `None` before the first
+    /// ([`crate::calibration::Calibration::sigma_into`]); `None` before the first
     /// correction since the last reset (the prediction is then the trained layer's).
     pub fn spread_m(&self) -> Option<f32> {
         self.adapted()
@@ -194,7 +194,7 @@ impl VehicleAdaptation {
         s.work.mekf_outputs += m as u64;
         let t_filter = std::time::Instant::now();
         let update = self.filter.update(h, &self.error[..m]);
-        s.work.filter_ns += crate::learned::net::ns_since(t_filter);
+        s.work.filter_ns += crate::net::ns_since(t_filter);
         if update == Update::Reset {
             self.clear_memory();
         }
@@ -205,7 +205,7 @@ impl VehicleAdaptation {
     }
 
     /// Remembers the prediction made at `frame` from `then` on `path`: its increments, the
-    /// Jacobian of its first τ positions ([`crate::learned::net::Scratch::jacobian`]; needed unless the
+    /// Jacobian of its first τ positions ([`crate::net::Scratch::jacobian`]; needed unless the
     /// filter relinearises) and where its decoder started.
     #[allow(clippy::too_many_arguments)]
     pub fn record(
@@ -261,7 +261,7 @@ fn running_positions(increments: &Increments, tau: usize, out: &mut [f32; 2 * MA
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learned::adapt::test_support::layer_jacobian;
+    use crate::adapt::test_support::layer_jacobian;
     use hatn_types::T_F;
 
     /// A straight road and a filter (τ = 2, over a 4-wide output layer, linearised at the
@@ -289,7 +289,7 @@ mod tests {
             let map = Map::from_osm_str("straight", &osm(&[vec![v(0.0, 0.0), v(300.0, 0.0)]]))
                 .expect("a straight road");
             // Unused by this filter (it does not relinearise), but `observe` takes them.
-            let (edn, _) = crate::learned::net::random_edn(4, 4, 1);
+            let (edn, _) = crate::net::random_edn(4, 4, 1);
             let mut increments = [0.0f32; 2 * T_F];
             for k in 0..T_F {
                 increments[2 * k] = 1.0;

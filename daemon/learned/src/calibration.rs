@@ -4,7 +4,7 @@
 //! `2 sigma` is the band planners use as "2σ"; `hatn eval` reports how often each holds.
 //!
 //! With online adaptation the radius of a vehicle whose filter has corrected it instead grows
-//! with that filter's spread ([`crate::learned::adapt::VehicleAdaptation::spread_m`]; wide
+//! with that filter's spread ([`crate::adapt::VehicleAdaptation::spread_m`]; wide
 //! while it has seen little of the vehicle, narrowing as it learns it), fitted on validation
 //! data too (`hatn eval --calibrate --adapt`, [`AdaptedCalibration`]).
 
