@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use super::daemon::{serve_child, start_daemon};
 use super::replay::{self, KeptFrame, Rate, ReplayOptions, ReplayReport};
+use crate::recording::session::{self, RecordOptions, RecordSummary};
 use crate::render::header::Swatch;
 use crate::render::style::track_color;
 use crate::render::{KeyItem, SceneRenderer, TrajectoryKind, VehicleShape, scene_key};
@@ -56,6 +57,10 @@ pub struct DemoArgs {
     /// (constant speed along inferred paths).
     #[arg(long, default_value = "builtin")]
     pub model: String,
+    /// Also record the run (snapshots, frames, heartbeats, and the scene `hatn view` shows)
+    /// into this MCAP file, to open in Foxglove or replay with `hatn replay --mcap`.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Model directory of the daemon child.
     #[arg(long, hide = true)]
     pub serve_model: Option<PathBuf>,
@@ -77,6 +82,7 @@ struct Summary {
     samples: usize,
     picture: Option<PathBuf>,
     replay: ReplayReport,
+    recording: Option<RecordSummary>,
 }
 
 /// The default model's files, compiled in so the demo works from any directory.
@@ -270,6 +276,23 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             return Err(e).context("connecting to the demo's hatnd");
         }
     };
+    let recording = match &args.record {
+        Some(out) => {
+            let rec = session::start(RecordOptions {
+                prefix: prefix.clone(),
+                out: out.clone(),
+                map: map.clone(),
+                duration: None,
+            })?;
+            if !rec.wait_ready(Duration::from_secs(20)) {
+                // It says why (the error comes with finish).
+                rec.finish()?;
+                bail!("the recorder did not reach the demo's hatnd");
+            }
+            Some(rec)
+        }
+        None => None,
+    };
     let (mut report, kept) = replay::replay(
         &mut client,
         map.as_deref(),
@@ -291,6 +314,14 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(5));
     }
     let ticks = client.last_heartbeat().map_or(0, |h| h.ticks);
+    let recording = match recording {
+        Some(r) => {
+            // Frames the recorder has not taken yet are waiting in its queue: a moment more.
+            std::thread::sleep(Duration::from_millis(200));
+            Some(r.finish().context("recording the demo")?)
+        }
+        None => None,
+    };
     if let (Some(model), Some(map)) = (&model, &map) {
         report.offline_hatn = Some(replay::offline_hatn(map, &recs, model)?);
     }
@@ -313,6 +344,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         samples: report.samples,
         picture,
         replay: report,
+        recording,
     };
     if args.json {
         println!(
@@ -330,6 +362,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         match &summary.picture {
             Some(p) => println!("  picture of one predicted frame: {}", p.display()),
             None => println!("  no picture (the map did not load)"),
+        }
+        if let Some(r) = &summary.recording {
+            println!("  {}", super::record::text(r));
         }
     }
     if let Some(st) = stopped

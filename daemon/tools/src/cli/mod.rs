@@ -9,17 +9,20 @@ pub mod demo;
 pub mod eval;
 pub mod fit_linear;
 pub mod inspect;
+pub mod record;
 pub mod render;
 pub mod replay;
+pub mod replay_mcap;
 pub mod simulate;
 pub mod speed;
 pub mod train;
+pub mod view;
 
 #[derive(Debug, Parser)]
 #[command(
     name = "hatn",
     version,
-    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo, bench"
+    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo, bench, view, record"
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -36,8 +39,13 @@ pub enum Command {
     Simulate(simulate::SimulateArgs),
     /// Score the baselines (and a learned model) on recordings, in the paper's Table 2 layout.
     Eval(eval::EvalArgs),
-    /// Publish a recording to a running hatnd as live perception and score what comes back.
+    /// Publish a recording (CSV, or an MCAP file of `hatn record`) to a running hatnd as live
+    /// perception and score what comes back.
     Replay(replay::ReplayArgs),
+    /// Show a running hatnd live in Foxglove (a WebSocket server, foxglove.sdk.v1).
+    View(view::ViewArgs),
+    /// Record what a running hatnd sees and says into an MCAP file (opens in Foxglove).
+    Record(record::RecordArgs),
     /// Train the SGN and the EDN on recordings and write a model directory.
     Train(train::TrainArgs),
     /// Fit a model directory's linear fallback on its training recordings and set its blend.
@@ -60,6 +68,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::View(a) => view::run(a),
+        Command::Record(a) => record::run(a),
         Command::Train(a) => train::run(a),
         Command::FitLinear(a) => fit_linear::run(a),
         Command::Demo(a) => demo::run(a),

@@ -37,11 +37,15 @@ use hatn_core::scene::routes::{RouteInference, RouteMode, RouteTrail, observatio
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
     /// Lanelet2 map (.osm) of the recording (decides the scored samples, as in `hatn eval`).
-    #[arg(long)]
-    pub map: PathBuf,
+    #[arg(long, required_unless_present = "mcap")]
+    pub map: Option<PathBuf>,
     /// INTERACTION recording (.csv); files with several cases are replayed case after case.
-    #[arg(long)]
-    pub tracks: PathBuf,
+    #[arg(long, required_unless_present = "mcap")]
+    pub tracks: Option<PathBuf>,
+    /// Instead of --map/--tracks: an MCAP recording (`hatn record`), whose snapshots are
+    /// published as recorded and whose frames the new answers are compared with.
+    #[arg(long, conflicts_with_all = ["map", "tracks", "model"])]
+    pub mcap: Option<PathBuf>,
     /// Model directory hatnd serves: scored offline beside it (`hatn eval --model DIR
     /// --route inferred` on the same samples), so the two can be compared.
     #[arg(long)]
@@ -97,7 +101,7 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    fn of(h: &Histogram<u64>) -> Self {
+    pub(crate) fn of(h: &Histogram<u64>) -> Self {
         if h.is_empty() {
             return Self::default();
         }
@@ -497,6 +501,21 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
+        bail!("--connect-timeout-s must be a positive number of seconds");
+    }
+    if let Some(mcap) = &args.mcap {
+        return super::replay_mcap::run(
+            mcap,
+            &args.prefix,
+            args.rate,
+            Duration::from_secs_f64(args.connect_timeout_s),
+            args.json,
+        );
+    }
+    let (Some(map_path), Some(tracks)) = (&args.map, &args.tracks) else {
+        bail!("--map and --tracks (or --mcap) name what to replay");
+    };
     let model = match &args.model {
         Some(dir) => Some(
             LearnedModel::load(dir)
@@ -505,20 +524,16 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         None => None,
     };
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let map =
-        Map::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load(map_path).with_context(|| format!("loading map {}", map_path.display()))?;
     // Scored as hatnd receives them (f32 on the wire), so that the offline runs below see the
     // same inputs as hatnd and any difference is the daemon's.
-    let recs: Vec<Recording> = read_file(&args.tracks, &ReadOptions::default())
-        .with_context(|| format!("reading {}", args.tracks.display()))?
+    let recs: Vec<Recording> = read_file(tracks, &ReadOptions::default())
+        .with_context(|| format!("reading {}", tracks.display()))?
         .iter()
         .map(Recording::as_sent)
         .collect();
     if recs.iter().all(|r| r.tracks.is_empty()) {
-        bail!("{} has no vehicle tracks", args.tracks.display());
-    }
-    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
-        bail!("--connect-timeout-s must be a positive number of seconds");
+        bail!("{} has no vehicle tracks", tracks.display());
     }
     let mut client = Client::connect(&ClientConfig {
         timeout: Duration::from_secs_f64(args.connect_timeout_s),
