@@ -37,8 +37,8 @@ use hatn_core::scene::routes::{RouteInference, RouteMode, RouteTrail, observatio
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
     /// Lanelet2 map (.osm) of the recording (decides the scored samples, as in `hatn eval`).
-    #[arg(long)]
-    pub map: PathBuf,
+    #[arg(long, required_unless_present = "mcap")]
+    pub map: Option<PathBuf>,
     /// Projection of the map: auto (the map's own statement, else UTM as INTERACTION), utm,
     /// utm:LAT,LON, tmerc:LAT,LON[,K], '+proj=tmerc ...', mgrs:GRID or local, as hatnd's
     /// --projection.
@@ -46,8 +46,12 @@ pub struct ReplayArgs {
     pub projection: Option<hatn_core::map::ProjectionSetting>,
     /// INTERACTION recordings (.csv files, or directories of them, in name order), replayed one
     /// after another; files with several cases are replayed case after case.
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, num_args = 1.., required_unless_present = "mcap")]
     pub tracks: Vec<PathBuf>,
+    /// Instead of --map/--tracks: an MCAP recording (`hatn record`), whose snapshots are
+    /// published as recorded and whose frames the new answers are compared with.
+    #[arg(long, conflicts_with_all = ["map", "tracks", "model"])]
+    pub mcap: Option<PathBuf>,
     /// Model directory hatnd serves: scored offline beside it (`hatn eval --model DIR
     /// --route inferred` on the same samples), so the two can be compared.
     #[arg(long)]
@@ -103,7 +107,7 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    fn of(h: &Histogram<u64>) -> Self {
+    pub(crate) fn of(h: &Histogram<u64>) -> Self {
         if h.is_empty() {
             return Self::default();
         }
@@ -523,6 +527,22 @@ pub fn text(r: &ReplayReport, prefix: &str) -> String {
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
+        bail!("--connect-timeout-s must be a positive number of seconds");
+    }
+    if let Some(mcap) = &args.mcap {
+        return super::replay_mcap::run(
+            mcap,
+            &args.prefix,
+            args.rate,
+            Duration::from_secs_f64(args.connect_timeout_s),
+            args.json,
+        );
+    }
+    let (Some(map_path), false) = (&args.map, args.tracks.is_empty()) else {
+        bail!("--map and --tracks (or --mcap) name what to replay");
+    };
+    let tracks = &args.tracks;
     let model = match &args.model {
         Some(dir) => Some(
             LearnedModel::load(dir)
@@ -531,20 +551,17 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         None => None,
     };
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let map = Map::load_with(&args.map, args.projection.clone().unwrap_or_default())
-        .with_context(|| format!("loading map {}", args.map.display()))?;
+    let map = Map::load_with(map_path, args.projection.clone().unwrap_or_default())
+        .with_context(|| format!("loading map {}", map_path.display()))?;
     // Scored as hatnd receives them (f32 on the wire), so that the offline runs below see the
     // same inputs as hatnd and any difference is the daemon's.
-    let recs: Vec<Recording> = read_recordings(&args.tracks, &ReadOptions::default())
+    let recs: Vec<Recording> = read_recordings(tracks, &ReadOptions::default())
         .context("reading --tracks")?
         .iter()
         .map(Recording::as_sent)
         .collect();
     if recs.iter().all(|r| r.tracks.is_empty()) {
         bail!("--tracks has no vehicle tracks");
-    }
-    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
-        bail!("--connect-timeout-s must be a positive number of seconds");
     }
     let mut client = Client::connect(&ClientConfig {
         timeout: Duration::from_secs_f64(args.connect_timeout_s),
