@@ -36,7 +36,6 @@ use glam::DVec2;
 use crate::data::{Recording, Track, TrackPoint};
 use crate::frenet::{Frenet, Polyline, wrap_angle};
 use crate::map::{Map, PathId};
-use crate::ring::Ring;
 
 /// Observations (including the current one) that route inference looks at: T_H, what the
 /// daemon keeps per vehicle.
@@ -47,91 +46,8 @@ const MAX_HEADING_ERR_RAD: f64 = std::f64::consts::FRAC_PI_3;
 const OFF_PATH_M: f64 = 2.5;
 const LOOKAHEAD_S: f64 = 1.5;
 
-/// Trail positions kept per track: with [`TRAIL_SPACING_M`], the last 96 m driven, more than a
-/// roundabout's entry to exit.
-pub const TRAIL_CAP: usize = 24;
-/// Distance driven between two trail positions, metres.
-pub const TRAIL_SPACING_M: f64 = 4.0;
-/// How far a trail position may lie from a path that contains it: a lane change within one
-/// road, or the lane paths of a two-lane lanelet, stay within it; another road does not.
-const TRAIL_OFF_PATH_M: f64 = 3.0;
-
-/// Where a vehicle has driven: a position every [`TRAIL_SPACING_M`] metres, the last
-/// [`TRAIL_CAP`] of them (a fixed ring; pushing never allocates). Built the same way from a
-/// recording's points ([`RouteTrail::of_track`]) and from the daemon's perception, one
-/// observation at a time ([`RouteTrail::push`]), so both see the same trail.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct RouteTrail {
-    points: Ring<DVec2, TRAIL_CAP>,
-}
-
-impl RouteTrail {
-    /// The trail of `track` over its points up to `current`.
-    pub fn of_track(track: &Track, current: usize) -> Self {
-        let mut trail = Self::default();
-        for p in track.points.iter().take(current.saturating_add(1)) {
-            trail.push(p.pos);
-        }
-        trail
-    }
-
-    /// Adds an observed position: kept when it is the first, or [`TRAIL_SPACING_M`] from the
-    /// newest kept one.
-    pub fn push(&mut self, pos: DVec2) {
-        if let Some(newest) = self.newest()
-            && (pos - newest).length_squared() < TRAIL_SPACING_M * TRAIL_SPACING_M
-        {
-            return;
-        }
-        if !pos.is_finite() {
-            return;
-        }
-        self.points.push(pos);
-    }
-
-    pub fn clear(&mut self) {
-        self.points.clear();
-    }
-
-    pub fn len(&self) -> usize {
-        self.points.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
-    }
-
-    pub fn newest(&self) -> Option<DVec2> {
-        self.points.back(0).copied()
-    }
-
-    /// Newest first.
-    pub fn iter_back(&self) -> impl Iterator<Item = DVec2> + '_ {
-        self.points.iter_back().copied()
-    }
-
-    /// How many trail positions, newest first, lie on `line` behind `now` (the current
-    /// position, at `now_s` on it), each behind the one after it: the part of the trail the
-    /// path contains.
-    fn support(&self, line: &Polyline, now: DVec2, now_s: f64) -> usize {
-        let (mut s, mut at) = (now_s, now);
-        let mut held = 0;
-        for p in self.iter_back() {
-            let gap = (at - p).length();
-            let Some(f) = line.project_near_within(p, s - gap - 3.0, s + 1.0, TRAIL_OFF_PATH_M)
-            else {
-                break;
-            };
-            if f.s > s + 1.0 {
-                break;
-            }
-            held += 1;
-            s = f.s;
-            at = p;
-        }
-        held
-    }
-}
+mod trail;
+pub use trail::{RouteTrail, TRAIL_CAP, TRAIL_SPACING_M};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
@@ -759,70 +675,4 @@ fn path_score(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::data::test_map::{crossing, v};
-
-    #[test]
-    fn a_trail_keeps_one_position_per_spacing_and_the_newest_cap() {
-        let mut trail = RouteTrail::default();
-        assert!(trail.is_empty() && trail.newest().is_none());
-        // Every 0.5 m for 200 m: one kept per TRAIL_SPACING_M, the last TRAIL_CAP of them.
-        for i in 0..=400 {
-            trail.push(v(0.5 * i as f64, 0.0));
-        }
-        trail.push(DVec2::new(f64::NAN, 0.0));
-        assert_eq!(trail.len(), TRAIL_CAP);
-        assert_eq!(trail.newest(), Some(v(200.0, 0.0)));
-        let xs: Vec<f64> = trail.iter_back().map(|p| p.x).collect();
-        assert!(
-            xs.windows(2)
-                .all(|w| (w[0] - w[1] - TRAIL_SPACING_M).abs() < 1e-9)
-        );
-        trail.clear();
-        assert!(trail.is_empty());
-    }
-
-    #[test]
-    fn a_trail_that_one_path_holds_rules_out_the_other() {
-        let map = crossing();
-        // Heading north-east at the crossing: both roads score alike on the history alone.
-        let hist: Vec<RouteObs> = (0..ROUTE_HISTORY)
-            .map(|i| RouteObs {
-                t_s: 0.1 * (i as f64 - (ROUTE_HISTORY - 1) as f64),
-                pos: v(999.0 + 0.1 * i as f64, 999.0 + 0.1 * i as f64),
-                yaw: std::f64::consts::FRAC_PI_4,
-            })
-            .collect();
-        let mut inference = RouteInference::default();
-        let both = inference.infer(&map, &hist, &RouteTrail::default()).len();
-        assert!(both >= 2, "{both} candidates");
-        // A trail up the south-north road keeps that road only.
-        let mut trail = RouteTrail::default();
-        for y in [970.0, 975.0, 980.0, 985.0, 990.0, 995.0] {
-            trail.push(v(1000.0, y));
-        }
-        let kept = inference.infer(&map, &hist, &trail);
-        assert!(!kept.is_empty());
-        for c in kept {
-            let heading = map.path(c.path).line.heading_at(c.at.s);
-            assert!(
-                (heading - std::f64::consts::FRAC_PI_2).abs() < 0.2,
-                "path {} heads {heading}",
-                c.path
-            );
-        }
-    }
-
-    #[test]
-    fn the_same_route_ahead_is_the_same_lanelets() {
-        let map = crossing();
-        let ids: Vec<PathId> = map.reference_paths.iter().map(|p| p.id).collect();
-        for &a in &ids {
-            assert!(same_route_ahead(&map, a, 0.0, a, 30.0));
-            for &b in ids.iter().filter(|&&b| b != a) {
-                assert!(!same_route_ahead(&map, a, 0.0, b, 30.0));
-            }
-        }
-    }
-}
+mod tests;
