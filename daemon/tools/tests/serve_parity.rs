@@ -108,6 +108,18 @@ fn offline_predictions(
     out
 }
 
+/// The engine serving `model` on `map`, its vehicles split over two threads as hatnd runs the
+/// model.
+fn two_thread_engine(model: &Arc<LearnedModel>, map: &Arc<Map>) -> Engine<HatnPredictor> {
+    let config = EngineConfig {
+        threads: 2,
+        parallel_min_agents: 2,
+        ..EngineConfig::default()
+    };
+    let predictor = HatnPredictor::new(model.clone(), PathCv::default());
+    Engine::new(config, predictor, Some(map.clone())).expect("engine")
+}
+
 fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
     (0..T_F)
         .map(|k| {
@@ -277,13 +289,7 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
 
     // Online: every frame through the engine, its vehicles split over two threads as hatnd
     // runs the model.
-    let config = EngineConfig {
-        threads: 2,
-        parallel_min_agents: 2,
-        ..EngineConfig::default()
-    };
-    let predictor = HatnPredictor::new(model.clone(), PathCv::default());
-    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let mut engine = two_thread_engine(&model, &map);
     let worst = worst_difference(&mut engine, rec, &offline, |_, a, _| {
         assert!(
             a.status & status::ADAPTED == 0,
@@ -352,13 +358,7 @@ fn the_engine_learns_the_fallback_weight_as_offline_evaluation_does() {
         .map(|(k, o)| (k, o.trajectory))
         .collect();
 
-    let config = EngineConfig {
-        threads: 2,
-        parallel_min_agents: 2,
-        ..EngineConfig::default()
-    };
-    let predictor = HatnPredictor::new(model.clone(), PathCv::default());
-    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let mut engine = two_thread_engine(&model, &map);
     let worst = worst_difference(&mut engine, &rec, &offline, |_, _, _| {});
     assert!(
         worst < 5e-4,

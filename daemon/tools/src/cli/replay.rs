@@ -204,6 +204,34 @@ const FRAME_NS: u64 = 100_000_000;
 /// whole number of seconds, so that the first tick of each second falls on the frames that are
 /// multiples of 10, the frames `hatn eval` keeps evidence at (`learned::fallback`); the first
 /// frame no earlier than `earliest_ns`.
+/// Publishes at `--rate`: sleeps until the next snapshot is due (never, at `max`).
+pub(crate) struct Pacer {
+    period: Option<Duration>,
+    next: Instant,
+}
+
+impl Pacer {
+    pub(crate) fn new(rate: Rate) -> Self {
+        Self {
+            period: match rate {
+                Rate::Hz(hz) => Some(Duration::from_secs_f64(1.0 / hz)),
+                Rate::Max => None,
+            },
+            next: Instant::now(),
+        }
+    }
+
+    pub(crate) fn wait(&mut self) {
+        if let Some(p) = self.period {
+            let now = Instant::now();
+            if self.next > now {
+                std::thread::sleep(self.next - now);
+            }
+            self.next = self.next.max(now) + p;
+        }
+    }
+}
+
 pub fn recording_offset_ns(first_frame: i64, earliest_ns: i64) -> i64 {
     const SECOND_NS: i64 = 1_000_000_000;
     let needed = earliest_ns - first_frame * FRAME_NS as i64;
@@ -271,11 +299,7 @@ pub fn replay(
     // The next recording's first stamp may not come before this.
     let mut earliest_ns = FRAME_NS as i64;
     let mut unanswered_in_a_row = 0u64;
-    let period = match opts.rate {
-        Rate::Hz(hz) => Some(Duration::from_secs_f64(1.0 / hz)),
-        Rate::Max => None,
-    };
-    let mut next_send = Instant::now();
+    let mut pacer = Pacer::new(opts.rate);
 
     for (ri, rec) in recs.iter().enumerate() {
         let scored = scored_windows(map, rec);
@@ -284,13 +308,7 @@ pub fn replay(
         for f in first..=last {
             seq += 1;
             let stamp = (offset_ns + f * FRAME_NS as i64) as u64;
-            if let Some(p) = period {
-                let now = Instant::now();
-                if next_send > now {
-                    std::thread::sleep(next_send - now);
-                }
-                next_send = next_send.max(now) + p;
-            }
+            pacer.wait();
             let sent = Instant::now();
             {
                 let mut snap = client

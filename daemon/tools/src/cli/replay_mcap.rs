@@ -198,20 +198,10 @@ pub fn replay(
         ..Default::default()
     };
     let mut d = Diff::default();
-    let period = match rate {
-        Rate::Hz(hz) => Some(Duration::from_secs_f64(1.0 / hz)),
-        Rate::Max => None,
-    };
-    let mut next_send = Instant::now();
+    let mut pacer = super::replay::Pacer::new(rate);
     let mut unanswered_in_a_row = 0;
     for (snap, recorded) in rec.snapshots.iter().zip(&rec.answers) {
-        if let Some(p) = period {
-            let now = Instant::now();
-            if next_send > now {
-                std::thread::sleep(next_send - now);
-            }
-            next_send = next_send.max(now) + p;
-        }
+        pacer.wait();
         let sent = Instant::now();
         client
             .publish(snap)

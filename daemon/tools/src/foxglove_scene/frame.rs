@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 use std::time::Duration;
 
 use foxglove::messages::{
-    CubePrimitive, LinePrimitive, SceneEntity, SceneEntityDeletion, SceneUpdate, TextPrimitive,
-    Vector3, line_primitive, scene_entity_deletion,
+    CubePrimitive, SceneEntity, SceneEntityDeletion, SceneUpdate, TextPrimitive, Vector3,
+    line_primitive, scene_entity_deletion,
 };
 use glam::DVec2;
 use hatn_client::{Freshness, StaleReason};
@@ -17,7 +17,7 @@ use hatn_types::{
 };
 use plotters::prelude::RGBColor;
 
-use super::{FRAME_ID, identity, kv, point, pose, rgba, timestamp};
+use super::{FRAME_ID, kv, line_at, pose, rgba, timestamp};
 use crate::render::style::track_color;
 
 /// How a reader judged a frame when it took it.
@@ -121,25 +121,6 @@ fn text(at: DVec2, z: f64, s: String, color: RGBColor, size: f64) -> TextPrimiti
         scale_invariant: true,
         color: Some(rgba(color, 1.0)),
         text: s,
-    }
-}
-
-fn polyline(
-    kind: line_primitive::Type,
-    pts: &[DVec2],
-    thickness: f64,
-    c: RGBColor,
-    a: f64,
-) -> LinePrimitive {
-    LinePrimitive {
-        r#type: kind as i32,
-        pose: Some(identity()),
-        thickness,
-        scale_invariant: false,
-        points: pts.iter().map(|p| point(p.x, p.y, LINE_Z)).collect(),
-        color: Some(rgba(c, a)),
-        colors: Vec::new(),
-        indices: Vec::new(),
     }
 }
 
@@ -297,7 +278,8 @@ impl FrameScene {
                 let mut line = vec![origin];
                 line.extend_from_slice(&pts);
                 let mut me = entity(format!("agent/{}/mode/{k}", a.track_id), stamp_ns);
-                me.lines.push(polyline(
+                me.lines.push(line_at(
+                    LINE_Z,
                     line_primitive::Type::LineStrip,
                     &line,
                     0.08 + 0.35 * p,
@@ -306,7 +288,8 @@ impl FrameScene {
                 ));
                 let tube = sigma_tube(&pts, &m.sigma);
                 if !tube.is_empty() {
-                    me.lines.push(polyline(
+                    me.lines.push(line_at(
+                        LINE_Z,
                         line_primitive::Type::LineLoop,
                         &tube,
                         0.04,

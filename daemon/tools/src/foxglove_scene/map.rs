@@ -1,36 +1,15 @@
 //! The map as one scene update: lanelet bounds, reference paths, stop lines, conflict points.
 
-use foxglove::messages::{
-    CylinderPrimitive, LinePrimitive, SceneEntity, SceneUpdate, Vector3, line_primitive,
-};
+use foxglove::messages::{CylinderPrimitive, SceneEntity, SceneUpdate, Vector3, line_primitive};
 use glam::DVec2;
 use hatn_core::map::{ConflictKind, Map};
 use plotters::prelude::RGBColor;
 
-use super::{FRAME_ID, identity, kv, point, pose, rgba, timestamp};
+use super::{FRAME_ID, kv, line_at, pose, rgba, timestamp};
 use crate::render::style;
 
 /// Lanes a little below the predictions, so lines drawn at z = 0 stay on top.
 const MAP_Z: f64 = -0.05;
-
-fn line(
-    kind: line_primitive::Type,
-    pts: &[DVec2],
-    thickness: f64,
-    c: RGBColor,
-    a: f64,
-) -> LinePrimitive {
-    LinePrimitive {
-        r#type: kind as i32,
-        pose: Some(identity()),
-        thickness,
-        scale_invariant: false,
-        points: pts.iter().map(|p| point(p.x, p.y, MAP_Z)).collect(),
-        color: Some(rgba(c, a)),
-        colors: Vec::new(),
-        indices: Vec::new(),
-    }
-}
 
 fn entity(id: &str, stamp_ns: u64) -> SceneEntity {
     SceneEntity {
@@ -58,10 +37,16 @@ pub fn map_update(map: &Map, stamp_ns: u64) -> SceneUpdate {
         } else {
             RGBColor(120, 120, 120)
         };
-        lanes
-            .lines
-            .push(line(line_primitive::Type::LineStrip, &l.left, 0.12, c, 0.9));
-        lanes.lines.push(line(
+        lanes.lines.push(line_at(
+            MAP_Z,
+            line_primitive::Type::LineStrip,
+            &l.left,
+            0.12,
+            c,
+            0.9,
+        ));
+        lanes.lines.push(line_at(
+            MAP_Z,
             line_primitive::Type::LineStrip,
             &l.right,
             0.12,
@@ -88,7 +73,8 @@ pub fn map_update(map: &Map, stamp_ns: u64) -> SceneUpdate {
             kv("length_m", format!("{len:.1}")),
             kv("lanelets", p.lanelets.len()),
         ];
-        e.lines.push(line(
+        e.lines.push(line_at(
+            MAP_Z,
             line_primitive::Type::LineStrip,
             &pts,
             0.08,
@@ -106,7 +92,8 @@ pub fn map_update(map: &Map, stamp_ns: u64) -> SceneUpdate {
         .flatten()
         .collect();
     if !stop_points.is_empty() {
-        stops.lines.push(line(
+        stops.lines.push(line_at(
+            MAP_Z,
             line_primitive::Type::LineList,
             &stop_points,
             0.3,

@@ -64,6 +64,28 @@ fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Pose {
     }
 }
 
+/// A line of `kind` through `pts` at height `z`, `thickness` metres wide, colour `c` at
+/// opacity `a`.
+fn line_at(
+    z: f64,
+    kind: foxglove::messages::line_primitive::Type,
+    pts: &[glam::DVec2],
+    thickness: f64,
+    c: RGBColor,
+    a: f64,
+) -> foxglove::messages::LinePrimitive {
+    foxglove::messages::LinePrimitive {
+        r#type: kind as i32,
+        pose: Some(identity()),
+        thickness,
+        scale_invariant: false,
+        points: pts.iter().map(|p| point(p.x, p.y, z)).collect(),
+        color: Some(rgba(c, a)),
+        colors: Vec::new(),
+        indices: Vec::new(),
+    }
+}
+
 fn identity() -> Pose {
     pose(0.0, 0.0, 0.0, 0.0)
 }
