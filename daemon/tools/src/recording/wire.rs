@@ -112,8 +112,12 @@ mod tests {
         let back = Heartbeat::from_bytes(hb.as_bytes()).unwrap();
         assert_eq!(*back, hb);
         assert!(Heartbeat::from_bytes(&hb.as_bytes()[1..]).is_err());
-        assert_eq!(PredictionFrame::wire_name(), "hatn.PredictionFrame.v4");
-        assert_eq!(layout_of(PredictionFrame::wire_name()), Some(3));
+        let v = hatn_types::LAYOUT_VERSION;
+        assert_eq!(
+            PredictionFrame::wire_name(),
+            format!("hatn.PredictionFrame.v{v}")
+        );
+        assert_eq!(layout_of(PredictionFrame::wire_name()), Some(v));
         assert_eq!(unversioned("hatn.Heartbeat.v12"), "hatn.Heartbeat");
     }
 }
