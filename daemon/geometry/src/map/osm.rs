@@ -189,22 +189,6 @@ fn resolve_projection(
     };
     let fixed = |s: &ProjectionSetting| -> Result<Option<Projection>, MapError> {
         Ok(Some(match s {
-            ProjectionSetting::Auto | ProjectionSetting::Utm(None) => return Ok(None),
-            ProjectionSetting::Utm(Some(origin)) => Projection::Utm { origin: *origin },
-            &ProjectionSetting::Tmerc {
-                lat0,
-                lon0,
-                k0,
-                x0,
-                y0,
-            } => Projection::Tmerc {
-                lat0,
-                lon0,
-                k0,
-                x0,
-                y0,
-            },
-            ProjectionSetting::Mgrs(grid) => Projection::Mgrs { grid: grid.clone() },
             ProjectionSetting::Local => {
                 if with_local < nodes.len() || nodes.is_empty() {
                     return Err(MapError::Projection(format!(
@@ -215,6 +199,7 @@ fn resolve_projection(
                 }
                 Projection::Local
             }
+            other => return Ok(other.fixed_projection()),
         }))
     };
     match setting {

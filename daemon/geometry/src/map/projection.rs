@@ -247,6 +247,34 @@ pub enum Origin {
     LatLon(f64, f64),
 }
 
+impl ProjectionSetting {
+    /// The projection this setting names by itself; `None` for those the map must complete
+    /// (`Auto`, `Utm(None)`: the origin comes from the map) and for `Local` (which only the
+    /// map's tags can honour).
+    pub fn fixed_projection(&self) -> Option<Projection> {
+        Some(match self {
+            ProjectionSetting::Auto | ProjectionSetting::Utm(None) | ProjectionSetting::Local => {
+                return None;
+            }
+            ProjectionSetting::Utm(Some(origin)) => Projection::Utm { origin: *origin },
+            &ProjectionSetting::Tmerc {
+                lat0,
+                lon0,
+                k0,
+                x0,
+                y0,
+            } => Projection::Tmerc {
+                lat0,
+                lon0,
+                k0,
+                x0,
+                y0,
+            },
+            ProjectionSetting::Mgrs(grid) => Projection::Mgrs { grid: grid.clone() },
+        })
+    }
+}
+
 impl From<Origin> for ProjectionSetting {
     fn from(o: Origin) -> Self {
         match o {

@@ -83,23 +83,10 @@ fn a_tmerc_header_is_projected_as_proj_does() {
 
 fn projection_of(s: &ProjectionSetting) -> Projection {
     match s {
-        &ProjectionSetting::Tmerc {
-            lat0,
-            lon0,
-            k0,
-            x0,
-            y0,
-        } => Projection::Tmerc {
-            lat0,
-            lon0,
-            k0,
-            x0,
-            y0,
-        },
-        ProjectionSetting::Mgrs(grid) => Projection::Mgrs { grid: grid.clone() },
-        ProjectionSetting::Utm(Some(origin)) => Projection::Utm { origin: *origin },
         ProjectionSetting::Local => Projection::Local,
-        other => panic!("{other:?} resolves only with a map"),
+        other => other
+            .fixed_projection()
+            .unwrap_or_else(|| panic!("{other:?} resolves only with a map")),
     }
 }
 
