@@ -46,7 +46,9 @@ use crate::data::{Recording, Track, TrackPoint, Window};
 use crate::frenet::Frenet;
 use crate::learned::LearnedModel;
 use crate::learned::adapt::{MekfConfig, VehicleAdaptation};
-use crate::learned::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_tick};
+use crate::learned::fallback::{
+    Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_tick, served_weight,
+};
 use crate::learned::features::{EDN_IN, sgn_input_into};
 use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
 use crate::learned::net::{DecodeRow, FallbackServing, Scratch, SgnOutput, Work, ns_since};
@@ -277,18 +279,12 @@ impl HatnPredictor {
         &self.model
     }
 
-    /// What `prepare` did since the predictor was made.
     /// The linear fallback's weight served now (`None`: the model has no fallback).
     pub fn fallback_weight(&self) -> Option<f32> {
-        if !self.model.edn.has_fallback() {
-            return None;
-        }
-        Some(self.online.as_ref().map_or(
-            self.model.config.edn.linear_blend as f32,
-            OnlineWeight::weight,
-        ))
+        served_weight(&self.model, self.online.as_ref())
     }
 
+    /// What `prepare` did since the predictor was made.
     pub fn prepare_work(&self) -> PrepareWork {
         PrepareWork {
             routes_ns: self.routes_ns.load(Ordering::Relaxed),

@@ -65,6 +65,15 @@ impl OnlineWeightConfig {
     }
 }
 
+/// The fallback's weight `model` serves now: `None` without a fallback, the weight learned
+/// online where it is (`online`), else the configured `edn.linear_blend`.
+pub fn served_weight(model: &crate::LearnedModel, online: Option<&OnlineWeight>) -> Option<f32> {
+    model
+        .edn
+        .has_fallback()
+        .then(|| online.map_or(model.config.edn.linear_blend as f32, OnlineWeight::weight))
+}
+
 /// What the observed futures of some kept predictions say about the blend.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Evidence {

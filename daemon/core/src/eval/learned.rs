@@ -14,7 +14,9 @@ use std::collections::VecDeque;
 
 use crate::Trajectory;
 use crate::learned::adapt::{MekfConfig, Replay, Update, VehicleAdaptation};
-use crate::learned::fallback::{Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_frame};
+use crate::learned::fallback::{
+    Evidence, OnlineWeight, OnlineWeightConfig, is_evidence_frame, served_weight,
+};
 use crate::learned::features::decode;
 use crate::learned::modes::Adapting;
 use hatn_types::T_F;
@@ -52,12 +54,7 @@ impl<'a> ModelColumn<'a> {
 
     /// The linear fallback's weight it serves now (`None`: the model has no fallback).
     pub fn fallback_weight(&self) -> Option<f32> {
-        self.model.edn.has_fallback().then(|| {
-            self.online.as_ref().map_or(
-                self.model.config.edn.linear_blend as f32,
-                OnlineWeight::weight,
-            )
-        })
+        served_weight(self.model, self.online.as_ref())
     }
 
     /// Folds the evidence completed before `frame` (hatnd folds a prediction's evidence after
@@ -117,12 +114,8 @@ impl LearnedPredictor for ModelColumn<'_> {
             }
         }
         let modes = self.modes.modes();
-        let fallback_weight = model.edn.has_fallback().then(|| {
-            self.scratch
-                .fallback
-                .weight
-                .unwrap_or(model.config.edn.linear_blend as f32)
-        });
+        // The weight does not change within a frame (`begin_frame` sets it).
+        let fallback_weight = self.fallback_weight();
         Some(LearnedOutput {
             trajectory: modes[0].trajectory,
             insertion: self.modes.intention.insertion_argmax(),
