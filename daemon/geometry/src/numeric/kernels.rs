@@ -4,7 +4,10 @@
 //! and `expf` do not. On x86-64 with AVX2 and FMA (checked once at run time) the same
 //! loops are compiled for those instructions, with the multiply-adds of the products, the dot
 //! products and the vector activations' polynomials fused (so their last bits differ from the
-//! portable build's; both are within 1e-5 of the definition).
+//! portable build's; both are within 1e-5 of the definition). Where the CPU also has AVX-512F,
+//! the products and the GRU's gates run on 512-bit vectors: every output is accumulated in the
+//! same order with the same fused operations as in the AVX2 build, so the two give the same
+//! bits, twice as fast on a core with full-width 512-bit FMA units.
 
 /// `e^x`, branch-free; inputs are clamped to the range where `f32` neither overflows nor goes
 /// subnormal.
@@ -65,8 +68,20 @@ pub fn wide() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
+/// Whether this CPU also runs the AVX-512 builds.
+#[cfg(target_arch = "x86_64")]
+pub fn widest() -> bool {
+    wide() && std::arch::is_x86_feature_detected!("avx512f")
+}
+
 /// `tanh` of every element.
 pub fn tanh_in_place(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if widest() {
+        // SAFETY: the CPU has AVX-512F, AVX2 and FMA, checked just above.
+        unsafe { tanh_widest(v) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if wide() {
         // SAFETY: the CPU has AVX2 and FMA, checked just above.
@@ -82,6 +97,12 @@ fn tanh_wide(v: &mut [f32]) {
     tanh_body::<Fused>(v)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn tanh_widest(v: &mut [f32]) {
+    tanh_body::<Fused>(v)
+}
+
 #[inline(always)]
 fn tanh_body<M: MulAdd>(v: &mut [f32]) {
     v.iter_mut().for_each(|x| *x = tanh_with::<M>(*x));
@@ -89,6 +110,12 @@ fn tanh_body<M: MulAdd>(v: &mut [f32]) {
 
 /// `y[r] += x[r] W` for `rows` rows, `W` row-major `[d_in, d_out]` (burn's layout).
 pub fn matmul_add(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if widest() {
+        // SAFETY: the CPU has AVX-512F, AVX2 and FMA, checked just above.
+        unsafe { matmul_widest(x, rows, d_in, w, d_out, y) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if wide() {
         // SAFETY: the CPU has AVX2 and FMA, checked just above.
@@ -102,6 +129,50 @@ pub fn matmul_add(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, 
 #[target_feature(enable = "avx2,fma")]
 fn matmul_wide(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
     matmul_body::<Fused>(x, rows, d_in, w, d_out, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn matmul_widest(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y: &mut [f32]) {
+    // Sixteen 16-lane accumulators per group of four rows (of the 32 registers), eight per
+    // pair: enough independent sums for two FMA units; one weight load serves four rows.
+    let mut r = 0;
+    while r + 4 <= rows {
+        row_group::<Fused, 4, 64, 16>(x, r, d_in, w, d_out, y);
+        r += 4;
+    }
+    if rows - r == 3 {
+        row_group::<Fused, 3, 64, 16>(x, r, d_in, w, d_out, y);
+        r += 3;
+    }
+    while r + 2 <= rows {
+        row_group::<Fused, 2, 64, 16>(x, r, d_in, w, d_out, y);
+        r += 2;
+    }
+    for r in r..rows {
+        let xr = &x[r * d_in..(r + 1) * d_in];
+        let yr = &mut y[r * d_out..(r + 1) * d_out];
+        let mut o = 0;
+        while o + 128 <= d_out {
+            block::<Fused, 128>(xr, w, d_out, o, yr);
+            o += 128;
+        }
+        while o + 64 <= d_out {
+            block::<Fused, 64>(xr, w, d_out, o, yr);
+            o += 64;
+        }
+        while o + 16 <= d_out {
+            block::<Fused, 16>(xr, w, d_out, o, yr);
+            o += 16;
+        }
+        while o + 8 <= d_out {
+            block::<Fused, 8>(xr, w, d_out, o, yr);
+            o += 8;
+        }
+        for (c, y) in yr.iter_mut().enumerate().take(d_out).skip(o) {
+            *y += column_dot::<Fused>(xr, w, d_out, c);
+        }
+    }
 }
 
 /// `Σ a_i b_i` with eight partial sums (a single running sum waits on each add and never
@@ -179,11 +250,11 @@ fn matmul_body<M: MulAdd>(
     // as fast as a pair there), else ends with a single row.
     let mut r = 0;
     if !rows.is_multiple_of(2) && rows >= 3 && d_out.is_multiple_of(24) {
-        row_group::<M, 3, 24>(x, r, d_in, w, d_out, y);
+        row_group::<M, 3, 24, 8>(x, r, d_in, w, d_out, y);
         r = 3;
     }
     while r + 2 <= rows {
-        row_group::<M, 2, 32>(x, r, d_in, w, d_out, y);
+        row_group::<M, 2, 32, 8>(x, r, d_in, w, d_out, y);
         r += 2;
     }
     if r < rows {
@@ -191,9 +262,10 @@ fn matmul_body<M: MulAdd>(
     }
 }
 
-/// Rows `r .. r + R` of the product, `B` columns at a time.
+/// Rows `r .. r + R` of the product, `B` columns at a time, then `B2`, then 8 (each output
+/// accumulated over the inputs in order, whatever the block: the same bits in any grouping).
 #[inline(always)]
-fn row_group<M: MulAdd, const R: usize, const B: usize>(
+fn row_group<M: MulAdd, const R: usize, const B: usize, const B2: usize>(
     x: &[f32],
     r: usize,
     d_in: usize,
@@ -207,6 +279,10 @@ fn row_group<M: MulAdd, const R: usize, const B: usize>(
     while o + B <= d_out {
         block_rows::<M, R, B>(xs, d_in, w, d_out, o, ys);
         o += B;
+    }
+    while B2 > 8 && o + B2 <= d_out {
+        block_rows::<M, R, B2>(xs, d_in, w, d_out, o, ys);
+        o += B2;
     }
     while o + 8 <= d_out {
         block_rows::<M, R, 8>(xs, d_in, w, d_out, o, ys);
@@ -288,12 +364,19 @@ fn block_rows<M: MulAdd, const R: usize, const B: usize>(
     for (q, a) in acc.iter_mut().enumerate() {
         a.copy_from_slice(&ys[q * d_out + o..q * d_out + o + B]);
     }
+    // Checked once here, not per multiply-add: the checks and reloads of per-element indexing
+    // were most of the loop's instructions.
+    assert!(xs.len() >= R * d_in && o + B <= d_out && w.len() >= d_in * d_out);
     // No test for zero inputs here (as the one-row block has): building and testing the
     // vector of the rows' inputs cost more than the multiply-adds it could skip.
     for i in 0..d_in {
-        let wr = &w[i * d_out + o..i * d_out + o + B];
+        // SAFETY: i < d_in and o + B <= d_out, so these B weights lie inside `w` (asserted
+        // above); read once into registers for all R rows.
+        let wr: [f32; B] =
+            unsafe { std::ptr::read_unaligned(w.as_ptr().add(i * d_out + o).cast()) };
         for (q, acc) in acc.iter_mut().enumerate() {
-            let a = xs[q * d_in + i];
+            // SAFETY: q < R and i < d_in (asserted above).
+            let a = unsafe { *xs.get_unchecked(q * d_in + i) };
             for k in 0..B {
                 acc[k] = M::mul_add(a, wr[k], acc[k]);
             }
@@ -309,12 +392,16 @@ fn block_rows<M: MulAdd, const R: usize, const B: usize>(
 fn block<M: MulAdd, const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usize, yr: &mut [f32]) {
     let mut acc = [0.0f32; B];
     acc.copy_from_slice(&yr[o..o + B]);
+    // Checked once, not per multiply-add (see `block_rows`).
+    assert!(o + B <= d_out && w.len() >= xr.len() * d_out);
     for (i, &a) in xr.iter().enumerate() {
         // Inputs are often exactly zero (unobserved steps, padding): skipping is exact.
         if a == 0.0 {
             continue;
         }
-        let wr = &w[i * d_out + o..i * d_out + o + B];
+        // SAFETY: i < xr.len() and o + B <= d_out, so these B weights lie inside `w`.
+        let wr: [f32; B] =
+            unsafe { std::ptr::read_unaligned(w.as_ptr().add(i * d_out + o).cast()) };
         for k in 0..B {
             acc[k] = M::mul_add(a, wr[k], acc[k]);
         }
@@ -325,6 +412,12 @@ fn block<M: MulAdd, const B: usize>(xr: &[f32], w: &[f32], d_out: usize, o: usiz
 /// One GRU step from the gate pre-activations `gx`, `gh` (`[3h]` each, `z | r | n`):
 /// `h = (1 - z) n + z h` with `n = tanh(gx_n + r gh_n)` (burn's `reset_after`).
 pub fn gru_update(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if widest() {
+        // SAFETY: the CPU has AVX-512F, AVX2 and FMA, checked just above.
+        unsafe { gru_widest(gx, gh, h) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if wide() {
         // SAFETY: the CPU has AVX2 and FMA, checked just above.
@@ -337,6 +430,12 @@ pub fn gru_update(gx: &[f32], gh: &[f32], h: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn gru_wide(gx: &[f32], gh: &[f32], h: &mut [f32]) {
+    gru_body::<Fused>(gx, gh, h)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn gru_widest(gx: &[f32], gh: &[f32], h: &mut [f32]) {
     gru_body::<Fused>(gx, gh, h)
 }
 
@@ -435,6 +534,57 @@ mod tests {
         assert_eq!(exp(-200.0), exp(-87.0));
         assert!(exp(200.0).is_finite() && sigmoid(-1e9) >= 0.0);
         assert!((tanh(f32::MAX) - 1.0).abs() < 1e-7 && (tanh(-1e30) + 1.0).abs() < 1e-7);
+    }
+
+    /// The AVX-512 build groups rows and columns differently, and must give the AVX2 build's
+    /// bits (served trajectories do not depend on which of the two a CPU has).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_512_bit_build_gives_the_256_bit_builds_bits() {
+        if !widest() {
+            eprintln!("SKIP: this CPU has no AVX-512F");
+            return;
+        }
+        for (d_in, d_out, rows) in [
+            (11, 41, 1),
+            (64, 192, 3),
+            (32, 96, 7),
+            (70, 64, 9),
+            (5, 2, 6),
+        ] {
+            let x: Vec<f32> = (0..rows * d_in)
+                .map(|i| {
+                    if i % 5 == 0 {
+                        0.0
+                    } else {
+                        (i as f32 * 0.37).sin()
+                    }
+                })
+                .collect();
+            let w: Vec<f32> = (0..d_in * d_out).map(|i| (i as f32 * 0.11).cos()).collect();
+            let (mut a, mut b) = (vec![0.25f32; rows * d_out], vec![0.25f32; rows * d_out]);
+            // SAFETY: both instruction sets are present (checked above).
+            unsafe {
+                matmul_widest(&x, rows, d_in, &w, d_out, &mut a);
+                matmul_wide(&x, rows, d_in, &w, d_out, &mut b);
+            }
+            assert_eq!(a, b, "{rows} x {d_in} x {d_out}");
+        }
+        let g: Vec<f32> = (0..3 * 70).map(|i| (i as f32 * 0.23).sin() * 4.0).collect();
+        let (mut h1, mut h2) = (vec![0.1f32; 70], vec![0.1f32; 70]);
+        // SAFETY: as above.
+        unsafe {
+            gru_widest(&g, &g, &mut h1);
+            gru_wide(&g, &g, &mut h2);
+        }
+        assert_eq!(h1, h2);
+        let (mut t1, mut t2) = (g.clone(), g);
+        // SAFETY: as above.
+        unsafe {
+            tanh_widest(&mut t1);
+            tanh_wide(&mut t2);
+        }
+        assert_eq!(t1, t2);
     }
 
     #[test]

@@ -9,7 +9,10 @@
 //! tick, the memory each vehicle costs (heap as allocated, MEKF included), and the IPC
 //! overhead against the iceoryx2 floor. A quick run takes well under a minute.
 
+mod floor;
 pub mod ipc;
+pub mod raw;
+pub mod report;
 pub mod traffic;
 
 use std::collections::BTreeMap;
@@ -18,7 +21,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context as _;
-use serde::Serialize;
 
 use hatn_core::data::{ReadOptions, read_file};
 use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor, PrepareWork};
@@ -30,6 +32,7 @@ use hatn_core::map::Map;
 use hatn_types::{MAX_AGENTS, PerceptionSnapshot, PredictionFrame, status};
 use hatnd::{ServiceConfig, Settings};
 
+use report::BenchReport;
 use traffic::Traffic;
 
 pub const VEHICLES: [usize; 4] = [8, 32, 64, 128];
@@ -96,60 +99,6 @@ pub struct BenchArgs {
     pub serve_pong_hold_ns: u64,
 }
 
-/// Microseconds keyed by vehicle count.
-pub type PerVehicles = BTreeMap<String, f64>;
-
-#[derive(Debug, Clone, Serialize)]
-pub struct Machine {
-    pub cpus: usize,
-    pub cpu: String,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct BenchReport {
-    pub scene: String,
-    pub served: String,
-    pub adapt: Option<MekfConfig>,
-    pub machine: Machine,
-    pub ticks: usize,
-    /// hatnd's default: two compute threads.
-    pub tick_p50_us: PerVehicles,
-    pub tick_p99_us: PerVehicles,
-    pub tick_one_thread_p50_us: PerVehicles,
-    pub tick_one_thread_p99_us: PerVehicles,
-    /// Share of the vehicles the model served (the rest: fallbacks, e.g. short histories).
-    pub model_served_fraction: PerVehicles,
-    /// Heap allocations per tick after warm-up (median, one thread): none once the buffers
-    /// have grown (a slot's scene buffers grow when it first meets a larger scene).
-    pub allocations_per_tick: PerVehicles,
-    /// The vehicle count of `stages_us`, `flops_per_tick_64` and the IPC figures: 64 unless
-    /// `--vehicles` leaves it out.
-    pub stage_vehicles: usize,
-    /// p50 per stage of a 64-vehicle tick, CPU time on one thread.
-    pub stages_us: BTreeMap<String, f64>,
-    /// Floating-point operations of one tick at `stage_vehicles` (mean)...
-    pub flops_per_tick: Option<f64>,
-    /// ...the same at 64 vehicles (null when `--vehicles` leaves 64 out).
-    pub flops_per_tick_64: Option<f64>,
-    /// `flops_per_tick_64` over the time of the networks and filters (SGN, EDN, MEKF).
-    pub model_gflops_64: Option<f64>,
-    /// `flops_per_tick_64` by stage (`sgn`, `edn`, `mekf`), and each stage's FLOPs over its
-    /// own time: where the arithmetic is, and how fast each stage runs it.
-    pub flops_by_stage_64: BTreeMap<String, f64>,
-    pub gflops_by_stage_64: BTreeMap<String, f64>,
-    /// All per-vehicle state: the slot the engine preallocates for a track plus what serving
-    /// a vehicle grows (buffers, route inference, filter), heap as allocated.
-    pub bytes_per_vehicle: Option<f64>,
-    pub bytes_per_slot_preallocated: Option<f64>,
-    pub bytes_per_vehicle_grown: Option<f64>,
-    pub ipc_overhead_p99_us: Option<f64>,
-    pub raw_iceoryx2_p99_us: Option<f64>,
-    /// The floor with the echo busy for hatnd's median compute (the same wait for the client).
-    pub raw_iceoryx2_held_p99_us: Option<f64>,
-    pub ipc: Option<ipc::IpcReport>,
-    pub wall_s: f64,
-}
-
 /// What the predictor says about its stages, for those that say (the learned one).
 #[derive(Debug, Clone, Copy, Default)]
 struct Probe {
@@ -186,6 +135,9 @@ impl Probed for PathCv {
 #[derive(Debug, Clone, Copy, Default)]
 struct TickSample {
     wall_ns: u64,
+    /// CPU time of the calling thread during the tick: the whole tick's on one thread, and
+    /// unlike `wall_ns` not stretched by other processes' time slices.
+    cpu_ns: u64,
     validate_ns: u64,
     history_ns: u64,
     predict_ns: u64,
@@ -234,11 +186,13 @@ fn run_ticks<P: Probed>(
         let wrote = traffic.fill(snap, k, n);
         let probe = P::probe(&engine);
         let allocations_before = crate::heap::allocations();
+        let cpu0 = thread_cpu_ns();
         let t0 = Instant::now();
         let report = engine
             .tick(snap, out)
             .map_err(|e| anyhow::anyhow!("tick {k} rejected: {e}"))?;
         let wall_ns = t0.elapsed().as_nanos() as u64;
+        let cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
         let allocations = crate::heap::allocations()
             .zip(allocations_before)
             .map(|(a, b)| a - b);
@@ -255,6 +209,7 @@ fn run_ticks<P: Probed>(
             .count();
         let mut s = TickSample {
             wall_ns,
+            cpu_ns,
             validate_ns: report.validate_ns,
             history_ns: report.history_ns,
             predict_ns: report.predict_ns,
@@ -287,21 +242,17 @@ fn run_ticks<P: Probed>(
     })
 }
 
-/// Nearest-rank percentile `q` (0..=1) of `v` (sorted here); `None` when empty.
-fn percentile(v: &mut [u64], q: f64) -> Option<u64> {
-    v.sort_unstable();
-    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1));
-    v.get(rank - 1).copied()
-}
-
-/// [`percentile`] of nanoseconds, in µs (NaN when empty).
-fn percentile_us(v: &mut [u64], q: f64) -> f64 {
-    percentile(v, q).map_or(f64::NAN, |ns| ns as f64 / 1e3)
-}
-
-fn p50_of(samples: &[TickSample], f: impl Fn(&TickSample) -> u64) -> f64 {
-    let mut v: Vec<u64> = samples.iter().map(f).collect();
-    percentile_us(&mut v, 0.5)
+/// CPU time the calling thread has used, ns (0 where the clock cannot be read).
+fn thread_cpu_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid timespec to write; the clock id is a constant the kernel knows.
+    if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } != 0 {
+        return 0;
+    }
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
 
 /// What is served and how.
@@ -361,174 +312,6 @@ fn measure(args: &BenchArgs, traffic: &Traffic, served: &Served) -> anyhow::Resu
     Ok(runs)
 }
 
-fn stages_of(samples: &[TickSample]) -> BTreeMap<String, f64> {
-    let mut st = BTreeMap::new();
-    let mut put = |name: &str, f: &dyn Fn(&TickSample) -> u64| {
-        st.insert(name.to_owned(), p50_of(samples, f));
-    };
-    put("validate", &|s| s.validate_ns);
-    put("histories", &|s| s.history_ns);
-    put("online_recording", &|s| s.prepare.recording_ns);
-    put("route_inference", &|s| s.prepare.routes_ns);
-    put("scene_and_graph", &|s| s.work.scene_ns);
-    put("model_inputs", &|s| s.work.inputs_ns);
-    put("sgn", &|s| s.work.sgn_ns);
-    put("edn", &|s| s.work.edn_ns);
-    put("mekf", &|s| s.work.mekf_ns);
-    put("mekf_filter_update", &|s| s.work.filter_ns);
-    // Fallback predictions of the vehicles the model does not serve, and writing the frame.
-    put("other", &|s| {
-        let w = &s.work;
-        let model = w.scene_ns + w.inputs_ns + w.sgn_ns + w.edn_ns + w.mekf_ns;
-        s.predict_ns.saturating_sub(s.prepare_ns + model)
-    });
-    put("tick", &|s| s.wall_ns);
-    st
-}
-
-fn machine() -> Machine {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|s| s.trim().to_owned())
-        })
-        .unwrap_or_else(|| String::from("unknown"));
-    Machine {
-        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        cpu,
-    }
-}
-
-fn report(
-    args: &BenchArgs,
-    traffic: &Traffic,
-    served: &Served,
-    runs: &Runs,
-    ipc: Option<ipc::IpcReport>,
-    started: Instant,
-) -> BenchReport {
-    let mut r = BenchReport {
-        scene: traffic.name.clone(),
-        served: match served {
-            Served::Model { label, .. } => label.clone(),
-            Served::PathCv => String::from("path_cv (no model)"),
-        },
-        adapt: match served {
-            Served::Model { adapt, .. } => *adapt,
-            Served::PathCv => None,
-        },
-        machine: machine(),
-        ticks: args.ticks,
-        tick_p50_us: PerVehicles::new(),
-        tick_p99_us: PerVehicles::new(),
-        tick_one_thread_p50_us: PerVehicles::new(),
-        tick_one_thread_p99_us: PerVehicles::new(),
-        model_served_fraction: PerVehicles::new(),
-        allocations_per_tick: PerVehicles::new(),
-        stage_vehicles: stage_vehicles(&args.vehicles),
-        stages_us: BTreeMap::new(),
-        flops_per_tick: None,
-        flops_per_tick_64: None,
-        model_gflops_64: None,
-        flops_by_stage_64: BTreeMap::new(),
-        gflops_by_stage_64: BTreeMap::new(),
-        bytes_per_vehicle: None,
-        bytes_per_slot_preallocated: None,
-        bytes_per_vehicle_grown: None,
-        ipc_overhead_p99_us: ipc.as_ref().map(|i| i.overhead_p99_us),
-        raw_iceoryx2_p99_us: ipc.as_ref().map(|i| i.raw_iceoryx2_p99_us),
-        raw_iceoryx2_held_p99_us: ipc.as_ref().map(|i| i.raw_iceoryx2_held_p99_us),
-        ipc,
-        wall_s: 0.0,
-    };
-    for ((threads, n), run) in runs {
-        let key = n.to_string();
-        let mut wall: Vec<u64> = run.samples.iter().map(|s| s.wall_ns).collect();
-        let (p50, p99) = (
-            percentile_us(&mut wall, 0.5),
-            percentile_us(&mut wall, 0.99),
-        );
-        if *threads == 1 {
-            r.tick_one_thread_p50_us.insert(key.clone(), p50);
-            r.tick_one_thread_p99_us.insert(key.clone(), p99);
-            let (served, all) = run
-                .samples
-                .iter()
-                .fold((0, 0), |(a, b), s| (a + s.served, b + s.vehicles));
-            r.model_served_fraction
-                .insert(key.clone(), served as f64 / all.max(1) as f64);
-            let mut allocs: Vec<u64> = run
-                .samples
-                .iter()
-                .filter_map(|s| s.allocations.map(|a| a as u64))
-                .collect();
-            if let Some(median) = percentile(&mut allocs, 0.5) {
-                r.allocations_per_tick.insert(key, median as f64);
-            }
-            if *n == r.stage_vehicles {
-                r.stages_us = stages_of(&run.samples);
-                let measured: Vec<(StageFlops, Work)> = run
-                    .samples
-                    .iter()
-                    .filter_map(|s| s.flops.map(|f| (f, s.work)))
-                    .collect();
-                if !measured.is_empty() {
-                    let ticks = measured.len() as f64;
-                    let at_64 = *n == STAGE_VEHICLES;
-                    for (name, flops, ns) in [
-                        (
-                            "sgn",
-                            measured.iter().map(|(f, _)| f.sgn).sum::<u64>(),
-                            measured.iter().map(|(_, w)| w.sgn_ns).sum::<u64>(),
-                        ),
-                        (
-                            "edn",
-                            measured.iter().map(|(f, _)| f.edn).sum(),
-                            measured.iter().map(|(_, w)| w.edn_ns).sum(),
-                        ),
-                        (
-                            "mekf",
-                            measured.iter().map(|(f, _)| f.mekf).sum(),
-                            measured.iter().map(|(_, w)| w.mekf_ns).sum(),
-                        ),
-                    ] {
-                        if at_64 {
-                            r.flops_by_stage_64
-                                .insert(name.to_owned(), flops as f64 / ticks);
-                            if ns > 0 {
-                                r.gflops_by_stage_64
-                                    .insert(name.to_owned(), flops as f64 / ns as f64);
-                            }
-                        }
-                    }
-                    let total: u64 = measured.iter().map(|(f, _)| f.total()).sum();
-                    let mean = total as f64 / ticks;
-                    r.flops_per_tick = Some(mean);
-                    r.flops_per_tick_64 = at_64.then_some(mean);
-                    let model_ns: u64 = measured
-                        .iter()
-                        .map(|(_, w)| w.sgn_ns + w.edn_ns + w.mekf_ns)
-                        .sum();
-                    r.model_gflops_64 = (model_ns > 0).then(|| total as f64 / model_ns as f64);
-                }
-            }
-            if Some(n) == args.vehicles.iter().max() {
-                r.bytes_per_slot_preallocated = run.slot_bytes;
-                r.bytes_per_vehicle_grown = run.grown_bytes;
-                r.bytes_per_vehicle = run.slot_bytes.zip(run.grown_bytes).map(|(a, b)| a + b);
-            }
-        } else {
-            r.tick_p50_us.insert(key.clone(), p50);
-            r.tick_p99_us.insert(key, p99);
-        }
-    }
-    r.wall_s = started.elapsed().as_secs_f64();
-    r
-}
-
 fn plot(path: &Path, runs: &Runs, title: &str) -> anyhow::Result<()> {
     let mut series = Vec::new();
     for n in [64usize, 128] {
@@ -538,7 +321,7 @@ fn plot(path: &Path, runs: &Runs, title: &str) -> anyhow::Result<()> {
             };
             let mut wall: Vec<u64> = run.samples.iter().map(|s| s.wall_ns).collect();
             let curve: Vec<f64> = (1..=100)
-                .map(|p| percentile_us(&mut wall, p as f64 / 100.0) / 1e3)
+                .map(|p| report::percentile_us(&mut wall, p as f64 / 100.0) / 1e3)
                 .collect();
             let label = format!(
                 "{n} vehicles, {threads} thread{}",
@@ -588,7 +371,7 @@ fn load_traffic(args: &BenchArgs) -> anyhow::Result<Traffic> {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(prefix) = &args.serve_pong {
-        return ipc::serve_pong(
+        return raw::serve_pong(
             prefix,
             std::time::Duration::from_nanos(args.serve_pong_hold_ns),
         );
@@ -609,7 +392,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             serde_json::to_string_pretty(&r).context("encoding the report")?
         );
     } else {
-        print!("{}", table(&r));
+        print!("{}", report::table(&r));
     }
     Ok(())
 }
@@ -622,8 +405,15 @@ fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<B
     } else {
         measure(args, &traffic, &served)?
     };
+    // On this thread, the one the one-thread ticks ran on, right after them.
+    let floor = (!args.ipc_only).then(|| {
+        floor::measure(match &served {
+            Served::Model { model, .. } => Some(model.as_ref()),
+            Served::PathCv => None,
+        })
+    });
     if let Some(p) = args.plot.as_ref().filter(|_| !args.ipc_only) {
-        let title = format!("tick latency, {} ({})", traffic.name, machine().cpu);
+        let title = format!("tick latency, {} ({})", traffic.name, report::machine().cpu);
         plot(p, &runs, &title)?;
     }
     let ipc = if args.no_ipc {
@@ -653,102 +443,7 @@ fn bench(args: &BenchArgs, scratch: &Path, started: Instant) -> anyhow::Result<B
             fill: &mut fill,
         })?)
     };
-    Ok(report(args, &traffic, &served, &runs, ipc, started))
-}
-
-fn keyed(m: &PerVehicles, n: usize) -> f64 {
-    m.get(&n.to_string()).copied().unwrap_or(f64::NAN)
-}
-
-pub fn table(r: &BenchReport) -> String {
-    let mut out = format!(
-        "hatn bench: {} on {}, {} ticks each ({} x {})\n",
-        r.served, r.scene, r.ticks, r.machine.cpus, r.machine.cpu
-    );
-    out += &format!(
-        "  {:>8} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}\n",
-        "vehicles", "1 thr p50", "1 thr p99", "2 thr p50", "2 thr p99", "model", "allocs"
-    );
-    let mut counts: Vec<usize> = r
-        .tick_one_thread_p50_us
-        .keys()
-        .filter_map(|k| k.parse().ok())
-        .collect();
-    counts.sort_unstable();
-    for n in counts {
-        out += &format!(
-            "  {:>8} {:>10.0}us {:>10.0}us {:>10.0}us {:>10.0}us {:>7.0}% {:>8.0}\n",
-            n,
-            keyed(&r.tick_one_thread_p50_us, n),
-            keyed(&r.tick_one_thread_p99_us, n),
-            keyed(&r.tick_p50_us, n),
-            keyed(&r.tick_p99_us, n),
-            100.0 * keyed(&r.model_served_fraction, n),
-            keyed(&r.allocations_per_tick, n)
-        );
-    }
-    if !r.stages_us.is_empty() {
-        out += &format!(
-            "stages of a {}-vehicle tick (p50, one thread):\n",
-            r.stage_vehicles
-        );
-        for (k, v) in &r.stages_us {
-            out += &format!("  {k:<18} {v:>9.0}us\n");
-        }
-    }
-    if let Some(f) = r.flops_per_tick {
-        out += &format!(
-            "work of a {}-vehicle tick: {:.1} MFLOP ({:.1} GFLOP/s in the networks and filters)\n",
-            r.stage_vehicles,
-            f / 1e6,
-            r.model_gflops_64.unwrap_or(f64::NAN)
-        );
-    }
-    if let Some(b) = r.bytes_per_vehicle {
-        out += &format!(
-            "memory per vehicle: {:.0} KiB ({:.0} KiB preallocated per track slot, {:.0} KiB grown serving it)\n",
-            b / 1024.0,
-            r.bytes_per_slot_preallocated.unwrap_or(f64::NAN) / 1024.0,
-            r.bytes_per_vehicle_grown.unwrap_or(f64::NAN) / 1024.0
-        );
-    }
-    if let Some(i) = &r.ipc {
-        out += &format!(
-            "IPC ({} vehicles, {} rounds{}): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us; {} frames met awake); raw iceoryx2 p50 {:.0}us p99 {:.0}us, with the echo busy {:.0}us p50 {:.0}us p99 {:.0}us\n",
-            r.stage_vehicles,
-            i.rounds,
-            if i.period_ms > 0.0 {
-                format!(", {} ms apart", i.period_ms)
-            } else {
-                String::new()
-            },
-            i.latency_p50_us,
-            i.latency_p99_us,
-            i.overhead_p50_us,
-            i.overhead_p99_us,
-            i.inbound_p50_us,
-            i.inbound_p99_us,
-            i.outbound_p50_us,
-            i.outbound_p99_us,
-            i.frames_met_awake,
-            i.raw_iceoryx2_p50_us,
-            i.raw_iceoryx2_p99_us,
-            i.echo_hold_us,
-            i.raw_iceoryx2_held_p50_us,
-            i.raw_iceoryx2_held_p99_us
-        );
-        out += &format!(
-            "  plain (--announce-frames false --spin-for-input-ms 0): client-visible p50 {:.0}us p99 {:.0}us; minus compute p50 {:.0}us p99 {:.0}us (in {:.0}/{:.0}us, out {:.0}/{:.0}us)\n",
-            i.plain_latency_p50_us,
-            i.plain_latency_p99_us,
-            i.plain_overhead_p50_us,
-            i.plain_overhead_p99_us,
-            i.plain_inbound_p50_us,
-            i.plain_inbound_p99_us,
-            i.plain_outbound_p50_us,
-            i.plain_outbound_p99_us
-        );
-    }
-    out += &format!("wall time {:.1} s\n", r.wall_s);
-    out
+    Ok(report::report(
+        args, &traffic, &served, &runs, ipc, floor, started,
+    ))
 }
