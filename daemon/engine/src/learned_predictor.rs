@@ -9,7 +9,7 @@
 //! (model inputs, route candidates from the same route inference, SGN, EDN). So a replayed
 //! recording is served what offline evaluation scores. Before that, every vehicle's route is
 //! inferred once ([`Predictor::prepare_part`], split over the tick's threads); each call starts
-//! its routing from those; the forward passes use the slot's own scratch, which also sums the
+//! its routing from those, and its modes' route candidates from the same ranking; the forward passes use the slot's own scratch, which also sums the
 //! time and work of each stage ([`Work`], what `hatn bench` reports).
 //!
 //! Statuses: a vehicle served by the model gets `MODEL | ROUTE_INFERRED` (it had T_H contiguous
@@ -53,7 +53,9 @@ use crate::learned::features::{EDN_IN, sgn_input_into};
 use crate::learned::modes::{Adapting, ModeBuffers, ModeSet, scene_modes};
 use crate::learned::net::{DecodeRow, FallbackServing, Scratch, SgnOutput, Work, ns_since};
 use crate::map::Map;
-use crate::scene::routes::{RouteTrail, TrackPath, infer_path_at_with, project_onto};
+use crate::scene::routes::{
+    RankedRoutes, RouteInference, RouteTrail, TrackPath, infer_at_into, project_onto,
+};
 use crate::scene::{Routing, SceneBuffers, SceneConfig, SemanticGraph, build_scene_with};
 
 /// Nanoseconds per frame of the online recording (the 10 Hz perception cycle).
@@ -71,6 +73,8 @@ pub struct HatnPredictor {
     track_of: Vec<usize>,
     /// ...every track's inferred route now, which each vehicle's scene starts from...
     routes: Vec<Option<TrackPath>>,
+    /// ...its ranked route candidates, which each vehicle's modes are built from...
+    rankings: RankedRoutes,
     /// ...and where each track has driven (its history's trail).
     trails: Vec<RouteTrail>,
     /// Tracks of agents gone since, kept for their points' buffers.
@@ -94,6 +98,10 @@ pub struct HatnPredictor {
     last_stamp_ns: Option<u64>,
 }
 
+/// Room for this many ranked route candidates per track before a tick's rankings grow their
+/// buffer (a busy junction ranks a handful).
+const RANKED_PER_TRACK: usize = 16;
+
 /// One track's route as one part of the tick inferred it: (track index, route).
 type InferredRoute = (usize, Option<TrackPath>);
 
@@ -103,8 +111,11 @@ struct RoutePart {
     /// The routes it inferred, kept after `finish_prepare` shares them into `routes`, so the
     /// part's next run takes back their projections...
     routes: Vec<InferredRoute>,
-    /// ...into these (each held only here), which it refills rather than allocating.
+    /// ...into these (each held only here), which it refills rather than allocating...
     spare: Vec<Arc<Vec<Frenet>>>,
+    /// ...and the candidates it ranked (its tracks' only), through its own scratch.
+    rankings: RankedRoutes,
+    inference: Box<RouteInference>,
     /// Whether `routes` are this tick's (a tick run on one thread runs part 0 only).
     fresh: bool,
 }
@@ -246,6 +257,7 @@ impl HatnPredictor {
             order: Vec::with_capacity(MAX_AGENTS),
             track_of: vec![0; MAX_AGENTS],
             routes: Vec::with_capacity(MAX_AGENTS),
+            rankings: RankedRoutes::with_capacity(MAX_AGENTS, RANKED_PER_TRACK * MAX_AGENTS),
             trails: Vec::with_capacity(MAX_AGENTS),
             base_layer: model.edn.output_parameters(),
             adapt: None,
@@ -253,6 +265,11 @@ impl HatnPredictor {
                 Mutex::new(RoutePart {
                     routes: Vec::with_capacity(MAX_AGENTS),
                     spare: Vec::with_capacity(MAX_AGENTS),
+                    rankings: RankedRoutes::with_capacity(
+                        MAX_AGENTS,
+                        RANKED_PER_TRACK * MAX_AGENTS,
+                    ),
+                    inference: Box::default(),
                     fresh: false,
                 })
             }),
@@ -378,7 +395,8 @@ impl HatnPredictor {
         }
         let t_scene = Instant::now();
         let mut routing =
-            Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes, &self.trails);
+            Routing::inferred_seeded(map, &self.rec, NOW_FRAME, &self.routes, &self.trails)
+                .with_seeded_rankings(&self.rankings);
         let w = Window {
             track: ti,
             current: n - 1,
@@ -484,8 +502,11 @@ impl Predictor for HatnPredictor {
         let RoutePart {
             routes: out,
             spare,
+            rankings,
+            inference,
             fresh,
         } = &mut *guard;
+        rankings.reset(self.rec.tracks.len());
         for (_, route) in out.drain(..) {
             // Still shared only where something kept a scene from the last tick.
             if let Some(mut r) = route
@@ -499,7 +520,9 @@ impl Predictor for HatnPredictor {
             for t in (part..tracks.len()).step_by(parts.max(1)) {
                 let track = &tracks[t];
                 let trail = self.trails.get(t).copied().unwrap_or_default();
-                let route = infer_path_at_with(map, track, NOW_FRAME, &trail).map(|path| {
+                let inferred = infer_at_into(map, track, NOW_FRAME, &trail, inference);
+                rankings.put(t, inference.ranked());
+                let route = inferred.map(|path| {
                     let mut frenet = spare
                         .pop()
                         .unwrap_or_else(|| Arc::new(Vec::with_capacity(HISTORY_CAP)));
@@ -516,9 +539,12 @@ impl Predictor for HatnPredictor {
 
     fn finish_prepare(&mut self, view: &TickView<'_>) {
         self.routes.clear();
+        let tracks = self.rec.tracks.len();
         if view.map.is_some() {
-            self.routes.resize(self.rec.tracks.len(), None);
+            self.routes.resize(tracks, None);
         }
+        self.rankings
+            .reset(if view.map.is_some() { tracks } else { 0 });
         for part in &mut self.route_parts {
             let part = part.get_mut().unwrap_or_else(PoisonError::into_inner);
             if !std::mem::take(&mut part.fresh) {
@@ -527,6 +553,9 @@ impl Predictor for HatnPredictor {
             for (t, route) in &part.routes {
                 if let Some(r) = self.routes.get_mut(*t) {
                     r.clone_from(route);
+                }
+                if let Some(ranked) = part.rankings.get(*t) {
+                    self.rankings.put(*t, ranked);
                 }
             }
         }

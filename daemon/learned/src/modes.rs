@@ -24,7 +24,7 @@ use super::net::{DecodeRow, Increments, Scratch, SgnOutput, ns_since};
 use crate::Trajectory;
 use crate::data::TrackPoint;
 use crate::frenet::Frenet;
-use crate::kinematics::path_follow::plan;
+use crate::kinematics::path_follow::{plan, plan_ranked};
 use crate::map::{Map, PathId};
 use crate::scene::motion::velocity;
 use crate::scene::routes::{
@@ -271,14 +271,21 @@ pub fn scene_modes(
     }
     let track = &routing.rec.tracks[scene.window.track];
     let now = scene.window.current;
-    let mut obs = [RouteObs::default(); ROUTE_HISTORY];
-    let plan = plan(
-        routing.map,
-        observations_into(track, now, &mut obs),
-        &routing.trail(scene.window.track, scene.frame),
-        velocity(track, now).length(),
-        routes,
-    );
+    let speed = velocity(track, now).length();
+    // hatnd ranked every track's routes this tick already; offline, they are ranked here.
+    let plan = match routing.seeded_ranking(scene.window.track, scene.frame) {
+        Some(ranked) => plan_ranked(routing.map, ranked, speed),
+        None => {
+            let mut obs = [RouteObs::default(); ROUTE_HISTORY];
+            plan(
+                routing.map,
+                observations_into(track, now, &mut obs),
+                &routing.trail(scene.window.track, scene.frame),
+                speed,
+                routes,
+            )
+        }
+    };
     let inputs = ModeInputs {
         map: routing.map,
         path: scene.route.path,

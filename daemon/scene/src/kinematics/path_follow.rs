@@ -87,8 +87,13 @@ pub fn plan(
     speed: f64,
     scratch: &mut RouteInference,
 ) -> PathPlan {
-    let mut out = PathPlan::default();
     let ranked = scratch.infer(map, hist, trail);
+    plan_ranked(map, ranked, speed)
+}
+
+/// [`plan`] from candidates already ranked (by [`RouteInference::infer`]).
+pub fn plan_ranked(map: &Map, ranked: &[RouteCandidate], speed: f64) -> PathPlan {
+    let mut out = PathPlan::default();
     out.n = route_modes(map, ranked, horizon_m(speed), &mut out.modes);
     out
 }

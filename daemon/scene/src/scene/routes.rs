@@ -28,12 +28,11 @@
 //! the path point by point, each projection searched near the previous one so a path that comes
 //! close to itself cannot capture it.
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
 use glam::DVec2;
 
-use crate::data::{Recording, Track, TrackPoint};
+use crate::data::{Track, TrackPoint};
 use crate::frenet::{Frenet, Polyline, wrap_angle};
 use crate::map::{Map, PathId};
 
@@ -46,7 +45,9 @@ const MAX_HEADING_ERR_RAD: f64 = std::f64::consts::FRAC_PI_3;
 const OFF_PATH_M: f64 = 2.5;
 const LOOKAHEAD_S: f64 = 1.5;
 
+mod routing;
 mod trail;
+pub use routing::Routing;
 pub use trail::{RouteTrail, TRAIL_CAP, TRAIL_SPACING_M};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,154 +70,6 @@ pub struct TrackPath {
     pub frenet: Arc<Vec<Frenet>>,
 }
 
-/// Routes of the vehicles of one recording, cached per track (oracle) or per track and frame
-/// (inferred).
-pub struct Routing<'a> {
-    pub map: &'a Map,
-    pub rec: &'a Recording,
-    mode: RouteMode,
-    oracle: Vec<Option<TrackPath>>,
-    inferred: HashMap<(usize, i64), Option<PathId>>,
-    /// Inferred mode: each track's last [`PROJECTION_HISTORY`] points up to a frame, projected
-    /// onto a path (see [`project_window_onto`]).
-    projected: HashMap<(usize, i64, PathId), Arc<Vec<Frenet>>>,
-    /// Routes already inferred at `seed_frame`, one per track (see [`Routing::inferred_seeded`]),
-    /// read in place rather than copied into the caches...
-    seed: &'a [Option<TrackPath>],
-    /// ...and each track's trail then.
-    seed_trails: &'a [RouteTrail],
-    seed_frame: i64,
-}
-
-impl<'a> Routing<'a> {
-    /// Oracle routes: `assigned[i]` is track `i`'s path and per-point Frenet coordinates (one
-    /// per point; an assignment of another length is ignored).
-    pub fn oracle(
-        map: &'a Map,
-        rec: &'a Recording,
-        assigned: Vec<Option<(PathId, Vec<Frenet>)>>,
-    ) -> Self {
-        // An assignment must cover every point of its track (indexing relies on it).
-        let oracle = assigned
-            .into_iter()
-            .zip(&rec.tracks)
-            .map(|(a, t)| {
-                a.filter(|(_, f)| f.len() == t.points.len())
-                    .map(|(path, frenet)| TrackPath {
-                        path,
-                        frenet: frenet.into(),
-                    })
-            })
-            .collect();
-        Self {
-            oracle,
-            mode: RouteMode::Oracle,
-            ..Self::inferred(map, rec)
-        }
-    }
-
-    /// Routes inferred from each vehicle's past at the frame asked for.
-    pub fn inferred(map: &'a Map, rec: &'a Recording) -> Self {
-        Self {
-            map,
-            rec,
-            mode: RouteMode::Inferred,
-            oracle: Vec::new(),
-            inferred: HashMap::new(),
-            projected: HashMap::new(),
-            seed: &[],
-            seed_trails: &[],
-            seed_frame: i64::MIN,
-        }
-    }
-
-    pub fn mode(&self) -> RouteMode {
-        self.mode
-    }
-
-    /// Inferred routes, with those of `seed` (`seed[t]`: track t's inferred route at `frame`,
-    /// `None` where it has none) and the trails of `trails` (`trails[t]`: track t's at `frame`)
-    /// already known, so routings built per vehicle on several threads share that work. Both
-    /// are read in place: building one costs nothing.
-    pub fn inferred_seeded(
-        map: &'a Map,
-        rec: &'a Recording,
-        frame: i64,
-        seed: &'a [Option<TrackPath>],
-        trails: &'a [RouteTrail],
-    ) -> Self {
-        Self {
-            seed,
-            seed_trails: trails,
-            seed_frame: frame,
-            ..Self::inferred(map, rec)
-        }
-    }
-
-    /// Where `track` has driven up to `frame` (empty outside the track).
-    pub fn trail(&self, track: usize, frame: i64) -> RouteTrail {
-        if frame == self.seed_frame
-            && let Some(t) = self.seed_trails.get(track)
-        {
-            return *t;
-        }
-        self.rec
-            .tracks
-            .get(track)
-            .and_then(|t| Some((t, index_at(t, frame)?)))
-            .map(|(t, i)| RouteTrail::of_track(t, i))
-            .unwrap_or_default()
-    }
-
-    /// The path of `track` as known at `frame` (the frame is ignored by the oracle).
-    pub fn route(&mut self, track: usize, frame: i64) -> Option<TrackPath> {
-        match self.mode {
-            RouteMode::Oracle => self.oracle.get(track).cloned().flatten(),
-            RouteMode::Inferred => {
-                if frame == self.seed_frame
-                    && let Some(seeded) = self.seed.get(track)
-                {
-                    return seeded.clone();
-                }
-                let path = match self.inferred.get(&(track, frame)) {
-                    Some(p) => *p,
-                    None => {
-                        let p = infer_path_at(self.map, self.rec.tracks.get(track)?, frame);
-                        self.inferred.insert((track, frame), p);
-                        p
-                    }
-                }?;
-                Some(TrackPath {
-                    path,
-                    frenet: self.on_path(track, frame, path),
-                })
-            }
-        }
-    }
-
-    /// `track` projected onto `path` as known at `frame`: its last [`PROJECTION_HISTORY`]
-    /// points up to `frame` projected, the rest continued from them (cached).
-    pub fn on_path(&mut self, track: usize, frame: i64, path: PathId) -> Arc<Vec<Frenet>> {
-        if frame == self.seed_frame
-            && let Some(Some(seeded)) = self.seed.get(track)
-            && seeded.path == path
-        {
-            return seeded.frenet.clone();
-        }
-        if let Some(f) = self.projected.get(&(track, frame, path)) {
-            return f.clone();
-        }
-        let points = &self.rec.tracks[track].points;
-        let current =
-            index_at(&self.rec.tracks[track], frame).unwrap_or(points.len().saturating_sub(1));
-        let mut f = Vec::new();
-        project_window_onto(self.map, path, points, current, &mut f);
-        let f = Arc::new(f);
-        self.projected.insert((track, frame, path), f.clone());
-        f
-    }
-}
-
 /// The index of `frame` in `track` (`None` outside it).
 fn index_at(track: &Track, frame: i64) -> Option<usize> {
     let idx = usize::try_from(frame - track.first_frame()).ok()?;
@@ -236,7 +89,19 @@ pub fn infer_path_at_with(
     frame: i64,
     trail: &RouteTrail,
 ) -> Option<PathId> {
-    infer_path_with(map, track, index_at(track, frame)?, trail)
+    infer_at_into(map, track, frame, trail, &mut RouteInference::default())
+}
+
+/// [`infer_path_at_with`], keeping the whole ranking in `out` (emptied first).
+pub fn infer_at_into(
+    map: &Map,
+    track: &Track,
+    frame: i64,
+    trail: &RouteTrail,
+    out: &mut RouteInference,
+) -> Option<PathId> {
+    out.ranked_len = 0;
+    infer_into(map, track, index_at(track, frame)?, trail, out)
 }
 
 /// Points of a track that an inferred route's projection starts from: what the daemon keeps
@@ -598,10 +463,63 @@ pub fn infer_path_with(
     current: usize,
     trail: &RouteTrail,
 ) -> Option<PathId> {
+    infer_into(map, track, current, trail, &mut RouteInference::default())
+}
+
+/// [`infer_path_with`], keeping the whole ranking in `out` (the daemon infers every track's
+/// once per tick and builds each vehicle's modes from that ranking).
+pub fn infer_into(
+    map: &Map,
+    track: &Track,
+    current: usize,
+    trail: &RouteTrail,
+    out: &mut RouteInference,
+) -> Option<PathId> {
     let mut buf = [RouteObs::default(); ROUTE_HISTORY];
     let hist = observations_into(track, current, &mut buf);
-    let mut inference = RouteInference::default();
-    inference.infer(map, hist, trail).first().map(|c| c.path)
+    out.infer(map, hist, trail).first().map(|c| c.path)
+}
+
+/// Every track's ranked route candidates at one frame (as [`RouteInference::infer`] ranks
+/// them), kept flat so that a tick's rankings cost one buffer, reused from tick to tick.
+#[derive(Debug, Clone, Default)]
+pub struct RankedRoutes {
+    flat: Vec<RouteCandidate>,
+    /// Per track: the range of its candidates in `flat`, `None` where none were inferred.
+    spans: Vec<Option<(usize, usize)>>,
+}
+
+impl RankedRoutes {
+    pub fn with_capacity(tracks: usize, candidates: usize) -> Self {
+        Self {
+            flat: Vec::with_capacity(candidates),
+            spans: Vec::with_capacity(tracks),
+        }
+    }
+
+    /// Forgets every ranking and makes room for `tracks` tracks.
+    pub fn reset(&mut self, tracks: usize) {
+        self.flat.clear();
+        self.spans.clear();
+        self.spans.resize(tracks, None);
+    }
+
+    /// Sets `track`'s ranking (ignored for a track beyond the last [`RankedRoutes::reset`]).
+    pub fn put(&mut self, track: usize, ranked: &[RouteCandidate]) {
+        if let Some(span) = self.spans.get_mut(track) {
+            *span = Some((self.flat.len(), ranked.len()));
+            self.flat.extend_from_slice(ranked);
+        }
+    }
+
+    pub fn get(&self, track: usize) -> Option<&[RouteCandidate]> {
+        let (start, len) = (*self.spans.get(track)?)?;
+        self.flat.get(start..start + len)
+    }
+
+    pub fn tracks(&self) -> usize {
+        self.spans.len()
+    }
 }
 
 /// Where a constant speed and yaw rate (from the history) put the vehicle in [`LOOKAHEAD_S`].
