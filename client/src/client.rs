@@ -5,15 +5,37 @@ use std::time::{Duration, Instant};
 use hatn_types::{
     Heartbeat, LAYOUT_VERSION, PerceptionSnapshot, PredictionFrame, ServiceNames, service,
 };
+use std::sync::Arc;
+
+use iceoryx2::port::ReceiveError;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::{Service, ipc, ipc_threadsafe};
 
+use crate::frame::SharedSample;
 use crate::freshness::{FrameStamps, judge, silent_for};
 use crate::ports::{Opened, Ports, check_prefix, open_perception, open_ports};
-use crate::{AgentRef, ClientConfig, ClientError, FrameRef, Freshness, Ipc, SnapshotLoan};
+use crate::{AgentRef, ClientConfig, ClientError, FrameRef, Freshness, SharedFrame, SnapshotLoan};
 use hatn_types::clock::monotonic_ns;
 
-pub(crate) type FrameSample = Sample<Ipc, PredictionFrame, ()>;
+pub(crate) type FrameSample<S> = Sample<S, PredictionFrame, ()>;
+
+/// The newest frame's sample: owned, or shared once [`Client::share_held`] handed it out
+/// (allocating only then, so a Rust planner's loop allocates nothing per frame).
+enum Held<S: Service> {
+    Own(FrameSample<S>),
+    Shared(Arc<SharedSample<S>>),
+}
+
+impl<S: Service> Held<S> {
+    fn sample(&self) -> &FrameSample<S> {
+        match self {
+            Held::Own(s) => s,
+            Held::Shared(s) => &s.0,
+        }
+    }
+}
 
 /// Counters of what a client saw, for diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -29,12 +51,13 @@ pub struct ClientStats {
     pub frames_met_awake: u64,
 }
 
-/// A connection to `hatnd`. Not `Sync`: use one per thread.
-pub struct Client {
+/// A connection to `hatnd`, over iceoryx2's single-threaded `ipc` service by default (not
+/// `Send`: use one per thread); [`ThreadSafeClient`] may move between threads.
+pub struct Client<S: Service = ipc::Service> {
     config: ClientConfig,
-    node: Node<Ipc>,
-    ports: Option<Ports>,
-    held: Option<FrameSample>,
+    node: Node<S>,
+    ports: Option<Ports<S>>,
+    held: Option<Held<S>>,
     /// (instance, seq) of the last frame [`Client::wait_next`] returned.
     last_returned: Option<(u64, u64)>,
     /// The newest heartbeat received.
@@ -49,18 +72,30 @@ pub(crate) const WAIT_SLICE: Duration = Duration::from_millis(20);
 /// Least time between two attempts to rebuild broken ports.
 const REBUILD_INTERVAL: Duration = Duration::from_millis(100);
 
+/// A [`Client`] over iceoryx2's `ipc_threadsafe` service (the same shared memory, ports
+/// behind locks): `Send`, for callers that move it between threads (the Python binding).
+pub type ThreadSafeClient = Client<ipc_threadsafe::Service>;
+
 impl Client {
     /// Opens the daemon's services under `config.prefix`, waiting up to `config.timeout` for the
     /// daemon and for its first heartbeat. Fails with [`ClientError::IncompatibleLayout`] when
     /// the daemon speaks another wire layout.
     pub fn connect(config: &ClientConfig) -> Result<Self, ClientError> {
+        Self::connect_on(config)
+    }
+}
+
+impl<S: Service> Client<S> {
+    /// [`Client::connect`] over the iceoryx2 service type `S`
+    /// (`ThreadSafeClient::connect_on(&config)`).
+    pub fn connect_on(config: &ClientConfig) -> Result<Self, ClientError> {
         check_prefix(&config.prefix)?;
         // iceoryx2 says only "internal error" to a process of another user than its files'.
         hatn_types::access::check()?;
         let node = NodeBuilder::new()
             // A library must not take the application's SIGINT/SIGTERM.
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
+            .create::<S>()
             .map_err(|e| ClientError::ipc("creating a node", e))?;
         // A crashed process leaves its ports behind; clear them before opening.
         let cleaned = node.try_cleanup_dead_nodes();
@@ -142,7 +177,7 @@ impl Client {
     /// The newest frame, borrowed in place, or `None` before the first frame arrived. A daemon
     /// that is gone or restarting shows in the frame's [`Freshness`], not as an error; the only
     /// errors are those waiting cannot mend ([`ClientError::is_lasting`]).
-    pub fn latest(&mut self) -> Result<Option<FrameRef<'_>>, ClientError> {
+    pub fn latest(&mut self) -> Result<Option<FrameRef<'_, S>>, ClientError> {
         self.pump()?;
         Ok(self.held_ref())
     }
@@ -170,13 +205,16 @@ impl Client {
     ///
     /// While the daemon announces its frames, the wait stays runnable from the announcement
     /// to the frame (see [`ClientConfig::spin_for_frame`]).
-    pub fn wait_next(&mut self, timeout: Duration) -> Result<Option<FrameRef<'_>>, ClientError> {
+    pub fn wait_next(&mut self, timeout: Duration) -> Result<Option<FrameRef<'_, S>>, ClientError>
+    where
+        Listener<S>: FileDescriptorBased,
+    {
         let deadline = Instant::now() + timeout;
         let mut awake_until: Option<Instant> = None;
         loop {
             self.pump()?;
             let key = self.held.as_ref().map(|s| {
-                let f = s.payload();
+                let f = s.sample().payload();
                 (f.instance, f.seq)
             });
             if key.is_some() && key != self.last_returned {
@@ -234,7 +272,7 @@ impl Client {
         &mut self,
         seq: u64,
         stamp_ns: u64,
-    ) -> Result<SnapshotLoan<'_>, ClientError> {
+    ) -> Result<SnapshotLoan<S>, ClientError> {
         self.ensure_ports()?;
         // The prefix is borrowed, never copied: publishing allocates nothing.
         let prefix = &self.config.prefix;
@@ -263,13 +301,29 @@ impl Client {
         sample.payload_mut().clear(seq, stamp_ns);
         Ok(SnapshotLoan {
             sample,
-            notifier: &perception.notifier,
+            notifier: Arc::clone(&perception.notifier),
             yield_after: self.config.yield_after_publish,
         })
     }
 
-    fn held_ref(&self) -> Option<FrameRef<'_>> {
-        let sample = self.held.as_ref()?;
+    /// The frame [`Client::latest`] or [`Client::wait_next`] returned last (the newest taken
+    /// in), as an owned handle; `None` before the first frame. Takes nothing in.
+    pub fn share_held(&mut self) -> Option<SharedFrame<S>> {
+        let sample = match self.held.take()? {
+            Held::Own(s) => Arc::new(SharedSample(s)),
+            Held::Shared(s) => s,
+        };
+        self.held = Some(Held::Shared(Arc::clone(&sample)));
+        let (freshness, age) = self.judge(sample.payload());
+        Some(SharedFrame {
+            sample,
+            freshness,
+            age,
+        })
+    }
+
+    fn held_ref(&self) -> Option<FrameRef<'_, S>> {
+        let sample = self.held.as_ref()?.sample();
         let (freshness, age) = self.judge(sample.payload());
         Some(FrameRef {
             sample,
@@ -304,9 +358,12 @@ impl Client {
                     Ok(Some(s)) => {
                         self.stats.frames_received += 1;
                         // Replacing drops the older sample, returning it to the daemon.
-                        self.held = Some(s);
+                        self.held = Some(Held::Own(s));
                     }
                     Ok(None) => break,
+                    // Only shared frames can be held past the daemon's limit; the ports are
+                    // fine.
+                    Err(ReceiveError::ExceedsMaxBorrows) => return Err(ClientError::TooManyFrames),
                     Err(e) => {
                         tracing::debug!(error = ?e, "receiving a frame failed");
                         broke = true;

@@ -31,6 +31,11 @@ pub enum ClientError {
     /// iceoryx2's files belong to another user, whom iceoryx2 0.10 alone lets use them.
     #[error("{0}")]
     OtherUser(#[from] hatn_types::access::OtherOwner),
+    /// The caller holds more shared frames than the daemon lets a client borrow.
+    #[error(
+        "too many frames held: hatnd lets a client borrow 2 frames; drop frames older than the newest (and the views taken from them)"
+    )]
+    TooManyFrames,
     #[error("iceoryx2: {what} failed: {detail}")]
     Ipc { what: String, detail: String },
 }

@@ -63,10 +63,10 @@ mod freshness;
 mod ports;
 mod snapshot;
 
-pub use client::{Client, ClientStats};
+pub use client::{Client, ClientStats, ThreadSafeClient};
 pub use config::ClientConfig;
 pub use error::ClientError;
-pub use frame::{AgentRef, FrameRef};
+pub use frame::{AgentRef, FrameRef, SharedFrame};
 pub use freshness::{FrameStamps, Freshness, StaleReason, judge};
 pub use hatn_types;
 #[doc(hidden)]

@@ -14,18 +14,22 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 
 use crate::client::WAIT_SLICE;
 use crate::{ClientConfig, ClientError, Ipc};
+use iceoryx2::service::Service;
+use std::sync::Arc;
 
 /// The ports of one connection; rebuilt when one of them breaks.
-pub(crate) struct Ports {
-    pub predictions: Subscriber<Ipc, PredictionFrame, ()>,
-    pub frame_events: Listener<Ipc>,
-    pub heartbeat: Subscriber<Ipc, Heartbeat, ()>,
-    pub perception: Option<PerceptionPorts>,
+pub(crate) struct Ports<S: Service> {
+    pub predictions: Subscriber<S, PredictionFrame, ()>,
+    pub frame_events: Listener<S>,
+    pub heartbeat: Subscriber<S, Heartbeat, ()>,
+    pub perception: Option<PerceptionPorts<S>>,
 }
 
-pub(crate) struct PerceptionPorts {
-    pub publisher: Publisher<Ipc, PerceptionSnapshot, ()>,
-    pub notifier: Notifier<Ipc>,
+pub(crate) struct PerceptionPorts<S: Service> {
+    pub publisher: Publisher<S, PerceptionSnapshot, ()>,
+    /// Shared with the loans, so a loan borrows nothing from the client (the Python binding
+    /// keeps loans as objects of their own).
+    pub notifier: Arc<Notifier<S>>,
 }
 
 pub(crate) fn check_prefix(prefix: &str) -> Result<(), ClientError> {
@@ -83,12 +87,12 @@ impl<T> Opened<T> {
     }
 }
 
-fn open_pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
-    node: &Node<Ipc>,
+fn open_pubsub<S: Service, T: ZeroCopySend + std::fmt::Debug + 'static>(
+    node: &Node<S>,
     prefix: &str,
     leaf: &str,
 ) -> Result<
-    Opened<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>>,
+    Opened<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>>,
     ClientError,
 > {
     let name = service_name(prefix, leaf)?;
@@ -118,12 +122,15 @@ fn open_pubsub<T: ZeroCopySend + std::fmt::Debug + 'static>(
     }
 }
 
-pub(crate) fn open_ports(node: &Node<Ipc>, prefix: &str) -> Result<Opened<Ports>, ClientError> {
-    let hb = match open_pubsub::<Heartbeat>(node, prefix, service::HEARTBEAT)? {
+pub(crate) fn open_ports<S: Service>(
+    node: &Node<S>,
+    prefix: &str,
+) -> Result<Opened<Ports<S>>, ClientError> {
+    let hb = match open_pubsub::<S, Heartbeat>(node, prefix, service::HEARTBEAT)? {
         Opened::Yes(f) => f,
         other => return Ok(other.not_open()),
     };
-    let pred = match open_pubsub::<PredictionFrame>(node, prefix, service::PREDICTIONS)? {
+    let pred = match open_pubsub::<S, PredictionFrame>(node, prefix, service::PREDICTIONS)? {
         Opened::Yes(f) => f,
         other => return Ok(other.not_open()),
     };
@@ -155,11 +162,11 @@ pub(crate) fn open_ports(node: &Node<Ipc>, prefix: &str) -> Result<Opened<Ports>
     }))
 }
 
-pub(crate) fn open_perception(
-    node: &Node<Ipc>,
+pub(crate) fn open_perception<S: Service>(
+    node: &Node<S>,
     prefix: &str,
-) -> Result<PerceptionPorts, ClientError> {
-    let f = match open_pubsub::<PerceptionSnapshot>(node, prefix, service::PERCEPTION)? {
+) -> Result<PerceptionPorts<S>, ClientError> {
+    let f = match open_pubsub::<S, PerceptionSnapshot>(node, prefix, service::PERCEPTION)? {
         Opened::Yes(f) => f,
         other => return Err(other.error(prefix, Duration::ZERO)),
     };
@@ -177,7 +184,7 @@ pub(crate) fn open_perception(
         .map_err(|e| ClientError::ipc("creating the perception notifier", e))?;
     Ok(PerceptionPorts {
         publisher,
-        notifier,
+        notifier: Arc::new(notifier),
     })
 }
 
@@ -196,7 +203,7 @@ pub fn probe_predictions_as<T: ZeroCopySend + std::fmt::Debug + 'static>(
         .map_err(|e| ClientError::ipc("creating a node", e))?;
     let start = Instant::now();
     loop {
-        match open_pubsub::<T>(&node, &config.prefix, service::PREDICTIONS)? {
+        match open_pubsub::<Ipc, T>(&node, &config.prefix, service::PREDICTIONS)? {
             Opened::Yes(_) => return Ok(()),
             other if start.elapsed() >= config.timeout => {
                 return Err(other.error(&config.prefix, config.timeout));

@@ -1,23 +1,26 @@
 //! Perception snapshots loaned in shared memory.
 
 use std::ops::{Deref, DerefMut};
+use std::sync::Arc;
 
 use hatn_types::PerceptionSnapshot;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::{Service, ipc};
 
-use crate::{ClientError, Ipc};
+use crate::ClientError;
 
 /// A perception snapshot loaned in shared memory: fill it, then [`SnapshotLoan::send`].
-/// Dropping it unsent returns the memory.
-pub struct SnapshotLoan<'a> {
-    pub(crate) sample: SampleMut<Ipc, PerceptionSnapshot, ()>,
-    pub(crate) notifier: &'a Notifier<Ipc>,
+/// Dropping it unsent returns the memory. It borrows nothing from its
+/// [`Client`](crate::Client): it may be kept, and sent, after other calls of the client.
+pub struct SnapshotLoan<S: Service = ipc::Service> {
+    pub(crate) sample: SampleMut<S, PerceptionSnapshot, ()>,
+    pub(crate) notifier: Arc<Notifier<S>>,
     /// [`crate::ClientConfig::yield_after_publish`].
     pub(crate) yield_after: bool,
 }
 
-impl SnapshotLoan<'_> {
+impl<S: Service> SnapshotLoan<S> {
     /// Publishes the snapshot; returns how many daemons received it.
     pub fn send(self) -> Result<usize, ClientError> {
         let n = self
@@ -33,14 +36,14 @@ impl SnapshotLoan<'_> {
     }
 }
 
-impl Deref for SnapshotLoan<'_> {
+impl<S: Service> Deref for SnapshotLoan<S> {
     type Target = PerceptionSnapshot;
     fn deref(&self) -> &PerceptionSnapshot {
         self.sample.payload()
     }
 }
 
-impl DerefMut for SnapshotLoan<'_> {
+impl<S: Service> DerefMut for SnapshotLoan<S> {
     fn deref_mut(&mut self) -> &mut PerceptionSnapshot {
         self.sample.payload_mut()
     }

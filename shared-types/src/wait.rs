@@ -12,24 +12,30 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::{EventActivation, FileDescriptorBased};
-use iceoryx2::service::ipc;
+use iceoryx2::service::Service;
 
 /// Waits at most `timeout` for notifications on `listener` (returns at once when there are
 /// some), draining them; returns how many arrived. Never blocks longer than `timeout` plus
 /// the kernel's timer slack.
-pub fn wait_events(
-    listener: &Listener<ipc::Service>,
+pub fn wait_events<S: Service>(
+    listener: &Listener<S>,
     timeout: Duration,
-) -> Result<u64, ListenerWaitError> {
+) -> Result<u64, ListenerWaitError>
+where
+    Listener<S>: FileDescriptorBased,
+{
     wait_events_with(listener, timeout, |_| {})
 }
 
 /// [`wait_events`], calling `seen` with the id of every notification it drains.
-pub fn wait_events_with(
-    listener: &Listener<ipc::Service>,
+pub fn wait_events_with<S: Service>(
+    listener: &Listener<S>,
     timeout: Duration,
     mut seen: impl FnMut(usize),
-) -> Result<u64, ListenerWaitError> {
+) -> Result<u64, ListenerWaitError>
+where
+    Listener<S>: FileDescriptorBased,
+{
     let mut on = |a: EventActivation| seen(a.id.as_value());
     let drained = listener.try_wait(&mut on)?;
     if drained > 0 || timeout.is_zero() {
@@ -58,6 +64,7 @@ mod tests {
     use super::*;
     use iceoryx2::port::notifier::Notifier;
     use iceoryx2::prelude::*;
+    use iceoryx2::service::ipc;
 
     /// Runs `body` on a thread of its own with a listener and a notifier of a fresh event
     /// service; its result, or None when it has not returned within 20 s (a wait blocked).
