@@ -8,9 +8,10 @@
 //! - [`c_header`]: `shared-types/include/hatn_types.h`, for C and C++ (the C++ structs carry
 //!   iceoryx2's `IOX2_TYPE_NAME`, so `iox2::ServiceBuilder::publish_subscribe<T>()` matches the
 //!   Rust type name; every size and offset is a static assertion);
-//! - [`python_module`]: `client/python/hatn_client/_wire.py`, the ctypes mirror the Python
-//!   client reads frames through (payload classes carry `type_name()`, which the iceoryx2
-//!   Python binding uses as the type name);
+//! - [`python_module`]: `client/python/hatn_client/_wire.py`, a ctypes mirror for reading
+//!   recorded messages (MCAP) in Python without the compiled client, as
+//!   `tests/python/mcap_frames.py` does (the client itself, a binding of `hatn-client`, takes
+//!   its numpy dtypes from [`structs`]);
 //! - [`layout_table`]: one line per type, field and constant, the text that the C, C++ and
 //!   Python sides print back in the tests to prove they see the same layout.
 //!

@@ -14,8 +14,8 @@ import sys
 
 from mcap.reader import make_reader
 
-# The generated mirror alone (the package's __init__ needs iceoryx2, which reading a file
-# does not).
+# The generated mirror alone (the package's __init__ needs the compiled binding, which reading
+# a file does not).
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "client/python/hatn_client"))
 import _wire  # noqa: E402
 

@@ -1,9 +1,11 @@
-//! Python planners against the real hatnd: the package under `client/python` writes perception
-//! and reads predictions in place over iceoryx2, and its replay of a recording scores exactly
-//! what `hatn replay` scores on the same recording.
+//! Python planners against the real hatnd: the binding `hatn_client` (the Rust `hatn-client`
+//! compiled for Python from `client/python`) writes perception and reads predictions in place
+//! over iceoryx2, and a replay with Python following it scores exactly what `hatn replay`
+//! scores on the same recording.
 //!
-//! Needs `python3` with the `iceoryx2` (0.10) and `numpy` packages (`.ci/run` installs them);
-//! without them each test prints one SKIP line and passes.
+//! Needs `python3` with the binding installed (`pip install ./client/python`, which `.ci/run`
+//! does on every run, so CI never tests a stale build) and numpy; without them each test
+//! prints one SKIP line and passes.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -26,10 +28,13 @@ fn python_dir() -> PathBuf {
     repo_root().join("client/python")
 }
 
-/// `python3` when it can import iceoryx2 and numpy; otherwise prints why the test is skipped.
+/// `python3` when it can import the binding and numpy; otherwise prints why the test is
+/// skipped.
 fn python(test: &str) -> Option<&'static str> {
     let probe = Command::new("python3")
-        .args(["-c", "import iceoryx2, numpy"])
+        .args(["-c", "import numpy, hatn_client._native"])
+        // From a neutral directory: the source package beside the tests has no compiled module.
+        .current_dir(std::env::temp_dir())
         .stdin(Stdio::null())
         .output();
     match probe {
@@ -41,8 +46,8 @@ fn python(test: &str) -> Option<&'static str> {
                 .last()
                 .map_or(o.status.to_string(), str::to_owned);
             skip!(
-                "SKIP {test}: python3 cannot import iceoryx2 and numpy \
-                 (pip install iceoryx2==0.10.0 numpy): {why}"
+                "SKIP {test}: python3 cannot import the hatn_client binding \
+                 (pip install ./client/python): {why}"
             );
             None
         }
@@ -168,7 +173,8 @@ fn python_replay_scores_equal_hatn_replay() {
         .display()
         .to_string();
 
-    // The same recording through two fresh daemons: once from Python, once from `hatn replay`.
+    // The same recording through two fresh daemons: once by the Python example (`hatn replay`
+    // publishing, the binding following every frame), once by `hatn replay` alone.
     let py_prefix = unique_prefix("py-replay");
     let py_report = {
         let _d = Daemon::start_with(&py_prefix, &["--map", &map]);
@@ -218,6 +224,12 @@ fn python_replay_scores_equal_hatn_replay() {
         assert_eq!(num(r, &["missing_predictions"]), 0.0);
     }
     assert!(num(&py_report, &["samples"]) > 0.0);
+    // The binding read the frames while the replay ran, and found predictions in them.
+    assert!(num(&py_report, &["python", "fresh"]) > 0.0, "{py_report}");
+    assert!(
+        num(&py_report, &["python", "predicted_agents"]) > 0.0,
+        "{py_report}"
+    );
     for metric in ["ade_3s", "fde_3s", "ade_0_3s", "fde_0_3s"] {
         for summary in ["online", "online_best_of_modes"] {
             let p = num(&py_report, &[summary, metric]);

@@ -10,14 +10,11 @@ closest). Without --ego the vehicle with the lowest track id of each frame is th
 """
 
 import argparse
-import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import hatn_client as hc  # noqa: E402
+import hatn_client as hc  # the installed binding (pip install ./client/python)
 
 
 def nearest_conflict(frame: hc.FrameRef, ego_id, radius: float):

@@ -1,6 +1,7 @@
 """hatn_client: what a Python planner (or perception writer) uses to talk to ``hatnd``.
 
-The same calls as the Rust crate ``hatn-client``, on iceoryx2's Python binding::
+A compiled binding of the Rust crate ``hatn-client`` (``pip install ./client/python``), with
+its calls::
 
     import hatn_client as hc
 
@@ -9,32 +10,40 @@ The same calls as the Rust crate ``hatn-client``, on iceoryx2's Python binding::
         frame = client.wait_next(0.2)          # FrameRef or None on time-out
         if frame is None or not frame.is_fresh:
             continue
-        for a in frame.agents():               # AgentPrediction views into shared memory
+        for a in frame.agents():               # AgentPrediction records in shared memory
             if hc.is_predicted(a):
                 xy = hc.points(a)              # (T_F, 2) float32 numpy view, no copy
                 print(a.track_id, xy[-1])
 
-The wire types (``PredictionFrame``, ``AgentPrediction``, ``PerceptionSnapshot``, ...) and
-constants (``T_F``, ``MAX_AGENTS``, ``STATUS_*``, ...) come from ``hatn_client._wire``,
-generated from the Rust crate hatn-types and checked against its layout.
+The constants (``T_F``, ``MAX_AGENTS``, ``STATUS_*``, ``KIND_*``, ...) and the numpy dtypes of
+the wire types (``DTYPES``) come from ``hatn-types`` through the binding. ``_wire.py`` is the
+generated ctypes mirror of the same layout, for reading recorded messages (MCAP) without the
+binding; the client does not use it.
 """
 
-from ._wire import *  # noqa: F401,F403 - the wire types and constants
-from .client import (  # noqa: F401
-    FRESH,
-    AgentRef,
-    Client,
-    ClientConfig,
+from . import _native
+from ._native import (  # noqa: F401
+    BrokenService,
     ClientError,
-    ClientStats,
-    FrameRef,
-    Freshness,
     IncompatibleLayout,
     InvalidPrefix,
     OtherUser,
+    Timeout,
+    TooManyFrames,
+)
+from .client import (  # noqa: F401
+    DTYPES,
+    FRESH,
+    AgentRef,
+    AgentState,
+    Client,
+    ClientConfig,
+    ClientStats,
+    FrameRef,
+    Freshness,
+    PerceptionSnapshot,
     SnapshotLoan,
     StaleReason,
-    Timeout,
     connect,
     find,
     is_predicted,
@@ -42,3 +51,6 @@ from .client import (  # noqa: F401
     predictions,
     sigma,
 )
+
+# The wire constants of hatn-types (LAYOUT_VERSION, T_F, DT_S, STATUS_*, SERVICE_*, ...).
+globals().update({k: v for k, v in vars(_native).items() if k.isupper()})

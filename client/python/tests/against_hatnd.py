@@ -6,19 +6,14 @@
 Exits 0 when every check passes; each failed check raises with a message.
 """
 
-import ctypes
-import os
 import signal
 import sys
 import threading
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import hatn_client as hc  # noqa: E402
-from hatn_client import client as hcc  # noqa: E402
+import hatn_client as hc  # the installed binding (pip install ./client/python)
 
 TICK_NS = 100_000_000
 
@@ -71,9 +66,25 @@ def main(prefix: str) -> None:
     assert client.get(999) is None
     pts = a.points()
     assert pts.shape == (hc.T_F, 2) and pts.dtype == np.float32
-    # A numpy view of the shared memory, not a copy.
-    assert pts.ctypes.data == ctypes.addressof(a.prediction.modes[0].points)
-    assert not pts.flags.owndata
+    # A numpy view of the shared memory, not a copy: at the frame's own address (the frame
+    # latest() returns is the same sample, nothing was published since), read-only, and kept
+    # alive by the binding's frame object, which holds the iceoryx2 sample.
+    f = client.latest()
+    row = [x.track_id for x in f.agents()].index(2)
+    dt = hc.DTYPES
+    points_at = (
+        dt["PredictionFrame"].fields["agents"][1]
+        + row * dt["AgentPrediction"].itemsize
+        + dt["AgentPrediction"].fields["modes"][1]
+        + dt["Mode"].fields["points"][1]
+    )
+    assert pts.ctypes.data == f.address + points_at, (pts.ctypes.data, f.address)
+    assert not pts.flags.owndata and not pts.flags.writeable
+    base = pts
+    while not isinstance(base, memoryview):
+        base = base.base
+    assert isinstance(base.obj, hc._native.Frame), type(base.obj)
+    f = base = None  # a memoryview of a frame holds its sample too
     # Constant velocity along x: 10 m/s from x = 5 m.
     assert abs(float(pts[0, 0]) - 6.0) < 1e-3 and abs(float(pts[-1, 0]) - 35.0) < 1e-3, pts
     del a, pts
@@ -82,10 +93,10 @@ def main(prefix: str) -> None:
     f = client.latest()
     allp = f.points()
     assert allp.shape == (hc.MAX_AGENTS, hc.MAX_MODES, hc.T_F, 2)
-    assert allp.ctypes.data == ctypes.addressof(f.frame.agents[0].modes[0].points)
+    assert allp.ctypes.data == f.address + points_at - row * dt["AgentPrediction"].itemsize
     f = allp = None
 
-    # publish(): a ctypes snapshot copied into shared memory.
+    # publish(): a snapshot record copied into shared memory.
     snap = hc.PerceptionSnapshot()
     snap.layout_version = hc.LAYOUT_VERSION
     seq += 1
@@ -187,19 +198,27 @@ def main(prefix: str) -> None:
     strict.close()
     lenient.close()
 
-    # A mirror of another layout is refused by iceoryx2 itself, with one clear error.
-    class OldFrame(ctypes.Structure):
-        _fields_ = hc.PredictionFrame._fields_
-
-        @staticmethod
-        def type_name():
-            return "hatn.PredictionFrame.v1"
-
+    # A client of another layout is refused by iceoryx2 itself, with one clear error.
     try:
-        hcc._open_pubsub(client._node, prefix, hc.SERVICE_PREDICTIONS, OldFrame)
-        raise AssertionError("a v1 mirror opened the v2 service")
+        hc._native._probe_other_layout(prefix, 20.0)
+        raise AssertionError("a client of another layout opened the predictions")
     except hc.IncompatibleLayout as e:
-        assert "another wire layout" in str(e), str(e)
+        assert "another wire layout" in str(e) and "\n" not in str(e), str(e)
+
+    # A client holding frames older than its newest gets one clear error, not a reconnect.
+    held = []
+    try:
+        for _ in range(4):
+            seq += 1
+            loan = client.loan_snapshot(seq, seq * TICK_NS)
+            loan.push(track_id=1, kind=hc.KIND_CAR, x=1.0, y=3.0, vx=10.0, length=4.5, width=1.8)
+            loan.send()
+            held.append(answer(client, seq).points())
+        raise AssertionError("four frames held at once")
+    except hc.TooManyFrames as e:
+        assert "drop frames" in str(e), str(e)
+    del held
+    assert client.wait_next(0.5) is not None or client.latest() is not None
     print("python client checks passed")
 
 
