@@ -117,9 +117,10 @@ def main(prefix: str) -> None:
         took = time.monotonic() - t0
         assert took < 1.0, f"wait_next({timeout_s}) took {took:.3f} s"
 
-    # A frame published while wait_next waits is returned by that wait. A second client (a
-    # Client is not thread-safe) sends the snapshot from another thread, 0.2 s into the wait;
-    # it does not yield after sending, which changes nothing but who runs next.
+    # A frame published while wait_next waits is returned by that wait. A second client sends
+    # the snapshot from another thread, 0.2 s into the wait (which must release the GIL, or that
+    # thread could not run); it does not yield after sending, which changes nothing but who
+    # runs next.
     writer = hc.connect(prefix, timeout_s=20.0, yield_after_send=False)
     seq += 1
     waiting = threading.Event()
