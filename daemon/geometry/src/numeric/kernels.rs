@@ -138,21 +138,27 @@ fn matmul_widest(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y
     // pair: enough independent sums for two FMA units; one weight load serves four rows.
     let mut r = 0;
     while r + 4 <= rows {
-        row_group::<Fused, 4, 64, 16>(x, r, d_in, w, d_out, y);
+        row_group::<Fused, 4, 64, 32, 16>(x, r, d_in, w, d_out, y);
         r += 4;
     }
     if rows - r == 3 {
-        row_group::<Fused, 3, 64, 16>(x, r, d_in, w, d_out, y);
+        row_group::<Fused, 3, 64, 32, 16>(x, r, d_in, w, d_out, y);
         r += 3;
     }
     while r + 2 <= rows {
-        row_group::<Fused, 2, 64, 16>(x, r, d_in, w, d_out, y);
+        row_group::<Fused, 2, 64, 32, 16>(x, r, d_in, w, d_out, y);
         r += 2;
     }
     for r in r..rows {
         let xr = &x[r * d_in..(r + 1) * d_in];
         let yr = &mut y[r * d_out..(r + 1) * d_out];
+        // Twelve accumulators where the columns allow (the EDN's gates are 192 wide): one row
+        // has no other independent sums to hide the FMA latency with.
         let mut o = 0;
+        while o + 192 <= d_out {
+            block::<Fused, 192>(xr, w, d_out, o, yr);
+            o += 192;
+        }
         while o + 128 <= d_out {
             block::<Fused, 128>(xr, w, d_out, o, yr);
             o += 128;
@@ -160,6 +166,10 @@ fn matmul_widest(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y
         while o + 64 <= d_out {
             block::<Fused, 64>(xr, w, d_out, o, yr);
             o += 64;
+        }
+        while o + 32 <= d_out {
+            block::<Fused, 32>(xr, w, d_out, o, yr);
+            o += 32;
         }
         while o + 16 <= d_out {
             block::<Fused, 16>(xr, w, d_out, o, yr);
@@ -250,11 +260,11 @@ fn matmul_body<M: MulAdd>(
     // as fast as a pair there), else ends with a single row.
     let mut r = 0;
     if !rows.is_multiple_of(2) && rows >= 3 && d_out.is_multiple_of(24) {
-        row_group::<M, 3, 24, 8>(x, r, d_in, w, d_out, y);
+        row_group::<M, 3, 24, 8, 8>(x, r, d_in, w, d_out, y);
         r = 3;
     }
     while r + 2 <= rows {
-        row_group::<M, 2, 32, 8>(x, r, d_in, w, d_out, y);
+        row_group::<M, 2, 32, 8, 8>(x, r, d_in, w, d_out, y);
         r += 2;
     }
     if r < rows {
@@ -262,10 +272,11 @@ fn matmul_body<M: MulAdd>(
     }
 }
 
-/// Rows `r .. r + R` of the product, `B` columns at a time, then `B2`, then 8 (each output
-/// accumulated over the inputs in order, whatever the block: the same bits in any grouping).
+/// Rows `r .. r + R` of the product, `B` columns at a time, then `B2`, `B3`, then 8 (each
+/// output accumulated over the inputs in order, whatever the block: the same bits in any
+/// grouping).
 #[inline(always)]
-fn row_group<M: MulAdd, const R: usize, const B: usize, const B2: usize>(
+fn row_group<M: MulAdd, const R: usize, const B: usize, const B2: usize, const B3: usize>(
     x: &[f32],
     r: usize,
     d_in: usize,
@@ -283,6 +294,10 @@ fn row_group<M: MulAdd, const R: usize, const B: usize, const B2: usize>(
     while B2 > 8 && o + B2 <= d_out {
         block_rows::<M, R, B2>(xs, d_in, w, d_out, o, ys);
         o += B2;
+    }
+    while B3 > 8 && o + B3 <= d_out {
+        block_rows::<M, R, B3>(xs, d_in, w, d_out, o, ys);
+        o += B3;
     }
     while o + 8 <= d_out {
         block_rows::<M, R, 8>(xs, d_in, w, d_out, o, ys);
