@@ -1,12 +1,13 @@
-//! Helpers for the end-to-end tests: find (or build) the real `hatnd`, start it under a unique
-//! service prefix, and always stop it again. The perception fixtures (cars, snapshots, frames)
-//! are shared with the engine's unit tests and the benches, so every layer is fed alike.
+//! Helpers for the end-to-end tests: find the real `hatnd` and `hatn`, start hatnd under a
+//! unique service prefix, and always stop it again. The perception fixtures (cars, snapshots,
+//! frames) are shared with the engine's unit tests and the benches, so every layer is fed
+//! alike.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::{OnceLock, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+use std::time::{Duration, Instant, SystemTime};
 
 use hatn_client::{Client, ClientConfig};
 use hatn_types::{AgentState, LAYOUT_VERSION, MAX_AGENTS, PerceptionSnapshot, PredictionFrame};
@@ -15,55 +16,124 @@ use serde_json::Value;
 /// 10 Hz perception.
 pub const TICK_NS: u64 = 100_000_000;
 
-/// `target/<profile>` of the running test executable (`target/<profile>/deps/<test>`).
+/// `target/<profile>` of the running test executable (`target/<profile>/deps/<test>`), where
+/// the same build put the binaries.
 fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     let deps = exe.parent().expect("deps dir");
     deps.parent().expect("profile dir").to_path_buf()
 }
 
-/// Builds `hatnd` and `hatn` once per test process, so they are never older than the sources.
-fn built_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = profile_dir();
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.args([
-            "build", "--quiet", "-p", "hatnd", "--bin", "hatnd", "-p", "hatn", "--bin", "hatn",
-        ]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        // The test executable lives in <target>/<profile>/deps.
-        if let Some(target) = dir.parent() {
-            cmd.env("CARGO_TARGET_DIR", target);
-        }
-        let status = cmd
-            .status()
-            .expect("running cargo build for hatnd and hatn");
-        assert!(status.success(), "building hatnd and hatn failed");
-        dir
-    })
+/// The binary `name` of the package in `package` (relative to the workspace root), as the
+/// build that built this test left it; `env_override` names another.
+///
+/// Nothing is built here. `cargo test --workspace` builds `hatnd` and `hatn` before it runs
+/// any test, because their packages have integration tests (Cargo builds a package's binaries
+/// for those), with this test's features, so no dependency is compiled twice. A test run on
+/// its own (`cargo test -p hatn-e2e`) finds what the last build left: a missing binary fails
+/// with one line naming the command that builds it; one older than its package's own sources
+/// gets a warning line and is used (an edit made while the suite runs is no reason to fail).
+fn binary(name: &str, package: &str, env_override: &str) -> Result<PathBuf, String> {
+    if let Some(p) = std::env::var_os(env_override) {
+        return Ok(PathBuf::from(p));
+    }
+    let dir = profile_dir();
+    let path = dir.join(name);
+    let build = if dir.file_name().is_some_and(|n| n == "release") {
+        "cargo build --release -p hatnd -p hatn"
+    } else {
+        "cargo test --workspace --no-run"
+    };
+    let built = std::fs::metadata(&path)
+        .and_then(|m| m.modified())
+        .map_err(|_| {
+            format!(
+                "{name} is not built ({} missing): `{build}` builds it, or set {env_override}",
+                path.display()
+            )
+        })?;
+    if let Some(newer) = newer_source(&repo_root().join(package).join("src"), built) {
+        // The real stderr: libtest captures `eprintln!` of passing tests.
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
+            "warning: {} is older than {}: `{build}` rebuilds it",
+            path.display(),
+            newer.display()
+        );
+    }
+    Ok(path)
 }
 
-fn binary(name: &str, env_override: &str) -> PathBuf {
-    if let Some(p) = std::env::var_os(env_override) {
-        return PathBuf::from(p);
+/// A Rust source under `dir` modified after `than`, if any (editors' hidden files aside).
+fn newer_source(dir: &Path, than: SystemTime) -> Option<PathBuf> {
+    for entry in std::fs::read_dir(dir).ok()?.flatten() {
+        let path = entry.path();
+        let hidden = entry.file_name().to_string_lossy().starts_with('.');
+        let Ok(meta) = entry.metadata() else {
+            continue;
+        };
+        let found = if hidden {
+            None
+        } else if meta.is_dir() {
+            newer_source(&path, than)
+        } else if meta.is_file() && path.extension().is_some_and(|e| e == "rs") {
+            meta.modified().ok().filter(|m| *m > than).map(|_| path)
+        } else {
+            None
+        };
+        if found.is_some() {
+            return found;
+        }
     }
-    let p = built_dir().join(name);
-    assert!(p.exists(), "{name} not found at {}", p.display());
-    p
+    None
 }
 
 /// The `hatnd` binary (`HATND` overrides it).
 pub fn hatnd_path() -> PathBuf {
-    binary("hatnd", "HATND")
+    static PATH: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    found(PATH.get_or_init(|| binary("hatnd", "daemon/hatnd", "HATND")))
 }
 
 /// The `hatn` binary (`HATN` overrides it).
 pub fn hatn_path() -> PathBuf {
-    binary("hatn", "HATN")
+    static PATH: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    found(PATH.get_or_init(|| binary("hatn", "daemon/tools", "HATN")))
+}
+
+fn found(binary: &Result<PathBuf, String>) -> PathBuf {
+    match binary {
+        Ok(p) => p.clone(),
+        Err(line) => panic!("{line}"),
+    }
+}
+
+/// Who may share the machine with whom: the end-to-end tests share one process, and libtest
+/// runs its tests side by side, where each file used to be a process run alone.
+static MACHINE: RwLock<()> = RwLock::new(());
+
+/// Held for the whole test by one that keeps the CPUs busy as fast as it can (`hatn bench`,
+/// `demo`, `eval --speed`, replays at full rate): any number of them run side by side, but
+/// never beside a [`timed`] one.
+pub fn heavy() -> RwLockReadGuard<'static, ()> {
+    // A test that failed holding it leaves nothing to repair.
+    MACHINE.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Held for the whole test by one that judges time (heartbeat gaps, pings per second, how
+/// soon a frame is met), with or without a load of its own making: it runs beside no
+/// [`heavy`] test and no other timed one.
+pub fn timed() -> RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The name libtest gives test `test` of the module whose `module_path!()` is `module` (the
+/// path without the crate's name): what `--exact` takes to run it alone in a child process.
+pub fn test_name(module: &str, test: &str) -> String {
+    match module.split_once("::") {
+        Some((_, inner)) => format!("{inner}::{test}"),
+        None => test.to_owned(),
+    }
 }
 
 /// The workspace root.
@@ -431,4 +501,16 @@ pub fn answer_to(
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_name;
+
+    #[test]
+    fn a_child_test_is_named_by_its_path_inside_the_test_binary() {
+        assert_eq!(test_name("e2e::soak", "reader"), "soak::reader");
+        assert_eq!(test_name("e2e::a::b", "t"), "a::b::t");
+        assert_eq!(test_name("soak", "reader"), "reader");
+    }
 }

@@ -55,6 +55,7 @@ fn wait_heartbeat(
 
 #[test]
 fn heartbeats_keep_coming_while_no_perception_arrives_under_load() {
+    let _timed = timed();
     let _busy = Busy::start(2);
     let (mut d, mut c) = serving("idle");
     let (beats, worst) = heartbeat_gaps(&mut c, Duration::from_secs(5));
@@ -72,6 +73,7 @@ fn heartbeats_keep_coming_while_no_perception_arrives_under_load() {
 
 #[test]
 fn a_writer_that_never_notifies_gets_every_snapshot_answered_under_load() {
+    let _timed = timed();
     let _busy = Busy::start(2);
     let prefix = unique_prefix("silent");
     let _d = Daemon::start(&prefix);
@@ -195,6 +197,7 @@ fn after_a_stall_only_the_newest_snapshot_is_answered_and_not_as_fresh() {
 
 #[test]
 fn two_daemons_started_at_the_same_moment_one_serves() {
+    let _timed = timed();
     let _busy = Busy::start(2);
     for round in 0..4 {
         let prefix = unique_prefix("race");

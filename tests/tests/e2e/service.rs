@@ -144,6 +144,7 @@ fn input_waits_ms(test: &str, extra: &[&str], period: Duration, warm: u64) -> Ve
 /// just before (a short `input_wait_ns`), not when hatnd went to sleep a period earlier.
 #[test]
 fn hatnd_polls_for_a_snapshot_around_when_it_is_due_unless_told_not_to() {
+    let _timed = timed();
     let period = Duration::from_millis(100);
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
@@ -284,6 +285,7 @@ fn met_awake(test: &str, gap: Duration, spin: Duration) -> u64 {
 
 #[test]
 fn an_announced_frame_is_met_awake_within_the_clients_spin() {
+    let _timed = timed();
     let gap = Duration::from_millis(5);
     assert_eq!(met_awake("met-awake", gap, Duration::from_millis(500)), 3);
     // A spin shorter than the gap ends, and the wait sleeps until the frame's notification.
@@ -296,6 +298,7 @@ fn an_announced_frame_is_met_awake_within_the_clients_spin() {
 
 #[test]
 fn kill9_then_restart_resumes_and_never_reports_stale_as_fresh() {
+    let _timed = timed();
     let prefix = unique_prefix("restart");
     let mut first = Daemon::start(&prefix);
     let mut c = connect(&prefix);
@@ -410,11 +413,9 @@ fn a_client_killed_while_reading_leaves_the_daemon_serving_others() {
         let mut child = Command::new(std::env::current_exe().unwrap())
             .args([
                 "--exact",
-                "child_reader_process",
-                "--nocapture",
-                "--test-threads",
-                "1",
+                &test_name(module_path!(), "child_reader_process"),
             ])
+            .args(["--nocapture", "--test-threads", "1"])
             .env("HATN_E2E_CHILD_READER", &prefix)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())

@@ -10,6 +10,7 @@ use hatn_e2e::*;
 
 #[test]
 fn eval_speed_reports_every_path_at_every_batch_size() {
+    let _heavy = heavy();
     let dir = std::env::temp_dir().join(unique_prefix("speed"));
     let out = run(
         Command::new(hatn_path())

@@ -126,6 +126,7 @@ fn notified_daemon(prefix: &str, sd: &FakeSystemd, watchdog: Duration, pid: Opti
 
 #[test]
 fn reports_ready_pings_the_watchdog_from_its_loop_and_reports_stopping() {
+    let _timed = timed();
     let dir = TempDir::new("notify");
     let sd = FakeSystemd::bind(&dir.0);
     let prefix = unique_prefix("notify");

@@ -2,7 +2,7 @@
 //! project (`../shared/data/interaction`); each map absent prints a SKIP line, so a bare clone
 //! still passes and says so.
 
-mod common;
+use crate::common;
 
 use hatn_core::frenet::Frenet;
 use hatn_core::map::Map;

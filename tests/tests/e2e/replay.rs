@@ -17,6 +17,7 @@ fn close(a: f64, b: f64) -> bool {
 
 #[test]
 fn demo_then_replay_matches_eval_within_one_percent() {
+    let _heavy = heavy();
     let dir = std::env::temp_dir().join(unique_prefix("replay"));
     let dirs = dir.display().to_string();
 

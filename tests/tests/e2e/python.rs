@@ -145,6 +145,7 @@ fn python_replay_scores_equal_hatn_replay() {
     let Some(py) = python("python_replay_scores_equal_hatn_replay") else {
         return;
     };
+    let _heavy = heavy();
     let dir = std::env::temp_dir().join(unique_prefix("py-replay"));
     let dirs = dir.display().to_string();
     let hatn = hatn_path().display().to_string();

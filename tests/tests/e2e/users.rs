@@ -127,13 +127,8 @@ fn as_user(program: &Path, dir: &Path, (uid, gid): (u32, u32)) -> Command {
 /// snapshot and waits for its frame.
 fn client_as(s: &Scratch, who: (u32, u32), prefix: &str) -> Output {
     as_user(&s.path("client"), &s.0, who)
-        .args([
-            "--exact",
-            "users_child_client",
-            "--nocapture",
-            "--test-threads",
-            "1",
-        ])
+        .args(["--exact", &test_name(module_path!(), "users_child_client")])
+        .args(["--nocapture", "--test-threads", "1"])
         .env("HATN_E2E_USERS_CHILD", prefix)
         .stdin(Stdio::null())
         .output()
@@ -221,7 +216,7 @@ fn one_account_is_served_and_another_is_refused_with_one_line() {
     let start = Instant::now();
     let refused = client_as(&s, other, &prefix);
     let out = stdout(&refused);
-    // After libtest's "test users_child_client ... " on the same line.
+    // After libtest's "test users::users_child_client ... " on the same line.
     let line = out
         .lines()
         .find_map(|l| l.split_once("REFUSED ").map(|(_, line)| line))

@@ -295,6 +295,7 @@ fn a_recording_read_by_python_holds_what_the_client_received() {
     ) else {
         return;
     };
+    let _heavy = heavy();
     let scene = simulated("record", 15);
     let prefix = unique_prefix("record");
     let _d = Daemon::start_with(&prefix, &["--map", &scene.map, "--model", &model_dir()]);
@@ -468,6 +469,7 @@ fn a_foxglove_client_sees_the_map_and_frames_of_hatn_view() {
 
 #[test]
 fn a_demo_recording_replays_with_no_difference() {
+    let _heavy = heavy();
     let dir = std::env::temp_dir().join(unique_prefix("replay-mcap"));
     let dirs = dir.display().to_string();
     let file = dir.join("demo.mcap");

@@ -3,7 +3,7 @@
 //! a single track (the motion check judges positions, and real cars never teleport). Skipped,
 //! with a line saying so, when the data is absent.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 

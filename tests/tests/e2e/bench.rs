@@ -8,6 +8,7 @@ use hatn_e2e::*;
 
 #[test]
 fn bench_reports_every_figure_of_the_full_pipeline() {
+    let _heavy = heavy();
     quiet_iceoryx();
     let dir = std::env::temp_dir().join(format!("hatn-e2e-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -97,6 +98,7 @@ fn bench_reports_every_figure_of_the_full_pipeline() {
 /// speed its stage ran them at.
 #[test]
 fn bench_splits_the_flops_of_a_64_vehicle_tick_by_stage() {
+    let _heavy = heavy();
     quiet_iceoryx();
     let v = hatn_json(&[
         "bench",

@@ -38,7 +38,8 @@ fn soak_child_reader() {
 
 fn spawn_reader(prefix: &str) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "soak_child_reader", "--test-threads", "1"])
+        .args(["--exact", &test_name(module_path!(), "soak_child_reader")])
+        .args(["--test-threads", "1"])
         .env("HATN_SOAK_CHILD", prefix)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -101,6 +102,8 @@ fn soak_faults_restarts_and_memory() {
     if std::env::var("HATN_SOAK_CHILD").is_ok() {
         return;
     }
+    // Its heartbeat gaps are judged, under a load of its own.
+    let _timed = timed();
     let secs: u64 = std::env::var("HATN_SOAK_S")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -46,6 +46,7 @@ fn services_under(prefix: &str) -> Vec<String> {
 
 #[test]
 fn bench_ipc_reports_sane_figures_and_leaves_nothing_behind() {
+    let _heavy = heavy();
     quiet_iceoryx();
     let child = Command::new(hatn_path())
         .args([
