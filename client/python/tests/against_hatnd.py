@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The Python client's calls against a running hatnd (started by tests/tests/python.rs).
+"""The Python client's calls against a running hatnd (started by tests/tests/e2e/python.rs).
 
     python3 client/python/tests/against_hatnd.py PREFIX
 
