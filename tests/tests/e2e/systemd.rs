@@ -52,14 +52,23 @@ impl FakeSystemd {
 
     /// The next message, waiting at most `timeout`.
     fn next(&self, timeout: Duration) -> Option<String> {
-        self.socket
-            .set_read_timeout(Some(timeout.max(Duration::from_millis(1))))
-            .unwrap();
+        let end = Instant::now() + timeout;
         let mut buf = [0u8; 4096];
-        match self.socket.recv(&mut buf) {
-            Ok(n) => Some(String::from_utf8_lossy(&buf[..n]).into_owned()),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => None,
-            Err(e) => panic!("receiving a notification: {e}"),
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            self.socket
+                .set_read_timeout(Some(left.max(Duration::from_millis(1))))
+                .unwrap();
+            match self.socket.recv(&mut buf) {
+                Ok(n) => return Some(String::from_utf8_lossy(&buf[..n]).into_owned()),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    return None;
+                }
+                // A signal for another test of this process: a timed-out recv is never
+                // restarted by itself.
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => panic!("receiving a notification: {e}"),
+            }
         }
     }
 
