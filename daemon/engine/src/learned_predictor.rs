@@ -381,6 +381,9 @@ impl HatnPredictor {
             return None;
         }
         let frame = frame_of(stamp_ns);
+        // This tick's fallback weight for the filter's re-predictions too, as offline
+        // evaluation serves them (`score_adaptation`).
+        scratch.net.fallback = self.serving;
         if let Some(cfg) = self.adapt {
             let state = scratch
                 .adaptation
@@ -405,7 +408,6 @@ impl HatnPredictor {
         scratch.graph.fill_from_scene(&scene, &routing);
         scratch.net.work.scene_ns += ns_since(t_scene);
         let mut modes = ModeSet::default();
-        scratch.net.fallback = self.serving;
         let (buf, net, graph) = (&mut scratch.modes, &mut scratch.net, &scratch.graph);
         // A slot has adaptation state only when adaptation is on.
         let adapting = scratch

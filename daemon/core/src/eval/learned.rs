@@ -189,6 +189,10 @@ pub struct AdaptationScores {
     /// Per scored window, the vehicle's filter spread the adapted prediction was served with
     /// ([`VehicleAdaptation::spread_m`]).
     pub adapted_spreads: Vec<Option<f32>>,
+    /// The fallback's weight learned online while adapting (`edn.linear_online`), carried from
+    /// one recording to the next as hatnd carries it; started from the model's config by the
+    /// first [`score_adaptation`] when `None`.
+    pub online: Option<OnlineWeight>,
 }
 
 fn displacements(predicted: &Trajectory, truth: &Trajectory) -> [f32; T_F] {
@@ -224,12 +228,13 @@ fn truth_after(track: &crate::data::Track, from: usize) -> Vec<DVec2> {
         .collect()
 }
 
-/// `hatn eval --adapt`: every vehicle of `rec` predicted at every frame in time order with its
-/// own [`VehicleAdaptation`] (so adaptation only sees its past) through [`scene_modes`], the
-/// call hatnd makes; the protocol's windows (`stride`, an assigned path, a full future) are
-/// scored with the adapted and the trained output layer alike, and the paper's ADE 1–4 at the
-/// same windows. Vehicles are independent, so running them one after the other is the same as
-/// running all of them frame by frame.
+/// `hatn eval --adapt`: every vehicle of `rec` predicted at every frame in time order, frame by
+/// frame as hatnd ticks, each with its own [`VehicleAdaptation`] (so adaptation only sees its
+/// past), through [`scene_modes`], the call hatnd makes; the linear fallback's weight is learned
+/// online from the adapted predictions as hatnd learns it (`out.online`, kept at frames that
+/// are multiples of 10 and folded after the frame that completes them). The protocol's windows
+/// (`stride`, an assigned path, a full future) are scored with the adapted and the trained
+/// output layer alike, and the paper's ADE 1–4 at the same windows.
 #[allow(clippy::too_many_arguments)]
 pub fn score_adaptation(
     routing: &mut Routing,
@@ -241,86 +246,167 @@ pub fn score_adaptation(
     out: &mut AdaptationScores,
 ) {
     let rec = routing.rec;
-    let map = routing.map;
-    let stride = stride.max(1) as i64;
     let base_layer = model.edn.output_parameters();
-    let tau = mekf.tau.clamp(1, crate::learned::adapt::MAX_TAU);
-    let mut s = Scratch::default();
-    let mut routes = ModeBuffers::default();
-    let mut modes = ModeSet::default();
-    let mut state = VehicleAdaptation::new(&base_layer, mekf);
-    for (ti, track) in rec.tracks.iter().enumerate() {
-        let n = track.points.len();
-        if n < T_H {
-            continue;
+    if out.online.is_none() {
+        out.online = OnlineWeightConfig::of(&model.config.edn).map(OnlineWeight::new);
+    }
+    let mut run = AdaptationRun {
+        model,
+        scene_cfg,
+        tau: mekf.tau.clamp(1, crate::learned::adapt::MAX_TAU),
+        stride: stride.max(1) as i64,
+        s: Scratch::default(),
+        routes: ModeBuffers::default(),
+        modes: ModeSet::default(),
+        owed: VecDeque::new(),
+    };
+    // Every step of every vehicle with a full history, in time order.
+    let mut steps: Vec<(i64, usize, usize)> = rec
+        .tracks
+        .iter()
+        .enumerate()
+        .flat_map(|(ti, t)| {
+            (T_H.saturating_sub(1)..t.points.len()).map(move |c| (t.points[c].frame, ti, c))
+        })
+        .collect();
+    steps.sort_unstable();
+    let mut states: Vec<Option<VehicleAdaptation>> = (0..rec.tracks.len()).map(|_| None).collect();
+    let mut frame = None;
+    for (f, ti, current) in steps {
+        if frame != Some(f) {
+            frame = Some(f);
+            run.begin_frame(f, out);
         }
-        state.reset();
-        state.filter.resets = 0;
-        state.filter.corrections = 0;
-        for current in T_H - 1..n {
-            let point = &track.points[current];
-            let corrected = state
-                .observe(map, &model.edn, &mut s, point.frame, point.pos)
-                .filter(|c| c.update == Update::Adapted);
-            let w = Window { track: ti, current };
-            let Some(scene) = build_scene(routing, w, scene_cfg) else {
-                continue;
-            };
-            let graph = SemanticGraph::from_scene(&scene, routing);
-            let adapting = Adapting {
-                state: &mut state,
-                frame: point.frame,
-            };
-            let routing = &*routing;
-            if !scene_modes(
-                model,
-                routing,
-                &scene,
-                &graph,
-                &mut routes,
-                Some(adapting),
-                &mut s,
-                &mut modes,
-            ) {
-                continue;
-            }
-            let scored = point.frame.rem_euclid(stride) == 0
-                && assigned.get(ti).is_some_and(|a| a.is_some());
-            let Some(truth) = scored.then(|| future(track, w)).flatten() else {
-                continue;
-            };
-            let Some(now) = state.replay_of(point.frame) else {
-                continue;
-            };
-            let base = redecode(model, map, now, None, &mut s);
-            let adapted = modes.modes()[0].trajectory;
-            out.adapted.add(&adapted, &truth);
-            out.base.add(&base, &truth);
-            out.base_errors.push(displacements(&base, &truth));
-            out.adapted_errors.push(displacements(&adapted, &truth));
-            out.adapted_spreads.push(state.spread_m());
-            if out.keep_trajectories {
-                out.trajectories.push((track.id, point.frame, adapted));
-            }
-            let paper = &mut out.paper.ade;
-            paper[1][0].add(&base[..tau], &truth[..tau]);
-            paper[1][1].add(&adapted[..tau], &truth[..tau]);
-            paper[3][0].add(&base, &truth);
-            paper[3][1].add(&adapted, &truth);
-            let theta = state.theta();
-            if let Some(old) = corrected.and_then(|c| state.replay_of(c.frame)) {
-                let from = current - tau;
-                let past = truth_after(track, from);
-                let old_base = redecode(model, map, old, None, &mut s);
-                let old_adapted = redecode(model, map, old, Some((theta, mekf.horizon)), &mut s);
-                let k = tau.min(past.len());
-                paper[0][0].add(&old_base[..k], &past[..k]);
-                paper[0][1].add(&old_adapted[..k], &past[..k]);
-                paper[2][0].add(&old_base, &past);
-                paper[2][1].add(&old_adapted, &past);
+        let state = states[ti].get_or_insert_with(|| VehicleAdaptation::new(&base_layer, mekf));
+        run.step(routing, assigned, Window { track: ti, current }, state, out);
+        if current + 1 == rec.tracks[ti].points.len() {
+            out.updates += state.filter.corrections;
+            out.resets += state.filter.resets;
+            states[ti] = None;
+        }
+    }
+    run.settle(None, out);
+}
+
+/// What [`score_adaptation`] keeps while it goes through one recording.
+struct AdaptationRun<'a> {
+    model: &'a LearnedModel,
+    scene_cfg: &'a SceneConfig,
+    tau: usize,
+    stride: i64,
+    s: Scratch,
+    routes: ModeBuffers,
+    modes: ModeSet,
+    /// Evidence for the online weight, by the frame that completes it.
+    owed: VecDeque<(i64, Evidence)>,
+}
+
+impl AdaptationRun<'_> {
+    /// Folds the evidence completed before `before` (all of it: `None`).
+    fn settle(&mut self, before: Option<i64>, out: &mut AdaptationScores) {
+        let Some(online) = out.online.as_mut() else {
+            return;
+        };
+        while let Some((done, _)) = self.owed.front()
+            && before.is_none_or(|f| *done < f)
+        {
+            if let Some((_, e)) = self.owed.pop_front() {
+                online.fold(&e);
             }
         }
-        out.updates += state.filter.corrections;
-        out.resets += state.filter.resets;
+    }
+
+    fn begin_frame(&mut self, frame: i64, out: &mut AdaptationScores) {
+        self.settle(Some(frame), out);
+        self.s.fallback = FallbackServing {
+            weight: out.online.as_ref().map(OnlineWeight::weight),
+            keep_unblended: out.online.is_some() && is_evidence_frame(frame),
+        };
+    }
+
+    /// One vehicle at one frame: its filter corrected with its newest position, its modes
+    /// predicted with the adapted layer, evidence kept for the online weight, and the window
+    /// scored when the protocol scores it.
+    fn step(
+        &mut self,
+        routing: &mut Routing,
+        assigned: &[Option<(PathId, Vec<Frenet>)>],
+        w: Window,
+        state: &mut VehicleAdaptation,
+        out: &mut AdaptationScores,
+    ) {
+        let (model, map, tau) = (self.model, routing.map, self.tau);
+        let track = &routing.rec.tracks[w.track];
+        let point = &track.points[w.current];
+        let s = &mut self.s;
+        let corrected = state
+            .observe(map, &model.edn, s, point.frame, point.pos)
+            .filter(|c| c.update == Update::Adapted);
+        let Some(scene) = build_scene(routing, w, self.scene_cfg) else {
+            return;
+        };
+        let graph = SemanticGraph::from_scene(&scene, routing);
+        let adapting = Adapting {
+            state: &mut *state,
+            frame: point.frame,
+        };
+        if !scene_modes(
+            model,
+            routing,
+            &scene,
+            &graph,
+            &mut self.routes,
+            Some(adapting),
+            s,
+            &mut self.modes,
+        ) {
+            return;
+        }
+        let truth = future(track, w);
+        if let (Some([learned, linear]), Some(truth)) = (&self.modes.unblended, &truth) {
+            let weight = s.fallback.weight.unwrap_or(0.0);
+            let done = point.frame + T_F as i64;
+            if self.owed.back().is_none_or(|(d, _)| *d != done) {
+                self.owed.push_back((done, Evidence::default()));
+            }
+            if let Some((_, e)) = self.owed.back_mut() {
+                e.add(learned, linear, weight, truth);
+            }
+        }
+        let scored = point.frame.rem_euclid(self.stride) == 0
+            && assigned.get(w.track).is_some_and(|a| a.is_some());
+        let Some(truth) = truth.filter(|_| scored) else {
+            return;
+        };
+        let Some(now) = state.replay_of(point.frame) else {
+            return;
+        };
+        let base = redecode(model, map, now, None, s);
+        let adapted = self.modes.modes()[0].trajectory;
+        out.adapted.add(&adapted, &truth);
+        out.base.add(&base, &truth);
+        out.base_errors.push(displacements(&base, &truth));
+        out.adapted_errors.push(displacements(&adapted, &truth));
+        out.adapted_spreads.push(state.spread_m());
+        if out.keep_trajectories {
+            out.trajectories.push((track.id, point.frame, adapted));
+        }
+        let paper = &mut out.paper.ade;
+        paper[1][0].add(&base[..tau], &truth[..tau]);
+        paper[1][1].add(&adapted[..tau], &truth[..tau]);
+        paper[3][0].add(&base, &truth);
+        paper[3][1].add(&adapted, &truth);
+        let theta = state.theta();
+        if let Some(old) = corrected.and_then(|c| state.replay_of(c.frame)) {
+            let from = w.current - tau;
+            let past = truth_after(track, from);
+            let old_base = redecode(model, map, old, None, s);
+            let old_adapted = redecode(model, map, old, Some((theta, state.horizon())), s);
+            let k = tau.min(past.len());
+            paper[0][0].add(&old_base[..k], &past[..k]);
+            paper[0][1].add(&old_adapted[..k], &past[..k]);
+            paper[2][0].add(&old_base, &past);
+            paper[2][1].add(&old_adapted, &past);
+        }
     }
 }

@@ -373,3 +373,62 @@ fn the_engine_learns_the_fallback_weight_as_offline_evaluation_does() {
         "hatnd ends on weight {online}, offline evaluation on {offline}"
     );
 }
+
+/// With online adaptation and the fallback's weight learned online, the engine serves what
+/// `hatn eval --adapt --route inferred` predicts: both learn the weight from the adapted
+/// predictions, tick by tick, and end on the same weight.
+#[test]
+fn the_engine_adapts_and_learns_the_fallback_weight_as_offline_evaluation_does() {
+    let (map, rec) = simulated_recording(23);
+    let model = Arc::new(builtin_with_online_fallback(&map, &rec));
+    let mekf = MekfConfig::default();
+    let mut scores = AdaptationScores {
+        keep_trajectories: true,
+        ..AdaptationScores::default()
+    };
+    let assigned = assign_recording(&map, &rec);
+    let mut routing = Routing::inferred(&map, &rec);
+    score_adaptation(
+        &mut routing,
+        &assigned,
+        &model,
+        &SceneConfig::default(),
+        mekf,
+        10,
+        &mut scores,
+    );
+    let offline_weight = scores
+        .online
+        .as_ref()
+        .map(|w| w.weight())
+        .expect("the model learns its fallback's weight online");
+    let prior = model.config.edn.linear_blend as f32;
+    assert!(
+        (offline_weight - prior).abs() > 0.01,
+        "the weight stayed at its prior {prior}"
+    );
+    let offline: HashMap<(u32, i64), Trajectory> = scores
+        .trajectories
+        .iter()
+        .map(|&(id, f, t)| ((id, f), t))
+        .collect();
+    assert!(offline.len() > 20, "only {} offline samples", offline.len());
+
+    let config = EngineConfig {
+        threads: 2,
+        parallel_min_agents: 2,
+        ..EngineConfig::default()
+    };
+    let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
+    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let worst = worst_difference(&mut engine, &rec, &offline, |_, _, _| {});
+    assert!(
+        worst < 5e-4,
+        "served and offline adapted trajectories differ by {worst} m"
+    );
+    let online = engine.predictor().fallback_weight().expect("a fallback");
+    assert!(
+        (online - offline_weight).abs() < 1e-4,
+        "hatnd ends on weight {online}, offline evaluation on {offline_weight}"
+    );
+}
