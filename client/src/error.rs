@@ -55,7 +55,25 @@ impl ClientError {
     pub(crate) fn ipc(what: impl Into<String>, detail: impl fmt::Debug) -> Self {
         Self::Ipc {
             what: what.into(),
-            detail: format!("{detail:?}"),
+            detail: hatn_types::words(&detail),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// iceoryx2's errors read as words, not as their Debug names.
+    #[test]
+    fn ipc_errors_are_one_line_of_words() {
+        let e = ClientError::ipc(
+            "creating the node",
+            iceoryx2::node::NodeCreationFailure::InternalError,
+        );
+        assert_eq!(
+            e.to_string(),
+            "iceoryx2: creating the node failed: internal error"
+        );
     }
 }

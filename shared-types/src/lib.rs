@@ -15,6 +15,8 @@ use iceoryx2::prelude::*;
 pub mod access;
 pub mod clock;
 pub mod wait;
+mod words;
+pub use words::words;
 
 /// Bumped whenever any type in this crate changes size, order or meaning.
 pub const LAYOUT_VERSION: u32 = 4;
