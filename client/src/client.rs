@@ -352,17 +352,21 @@ impl<S: Service> Client<S> {
         }
         self.pump_heartbeat();
         let mut broke = false;
+        let mut took = false;
         if let Some(p) = &self.ports {
             loop {
                 match p.predictions.receive() {
                     Ok(Some(s)) => {
                         self.stats.frames_received += 1;
+                        took = true;
                         // Replacing drops the older sample, returning it to the daemon.
                         self.held = Some(Held::Own(s));
                     }
                     Ok(None) => break,
-                    // Only shared frames can be held past the daemon's limit; the ports are
-                    // fine.
+                    // The caller still holds a shared frame, so the one just taken and it are
+                    // all the daemon lends: serve that one, take the rest once the caller lets
+                    // go. Only shared frames can be held past the limit; the ports are fine.
+                    Err(ReceiveError::ExceedsMaxBorrows) if took => break,
                     Err(ReceiveError::ExceedsMaxBorrows) => return Err(ClientError::TooManyFrames),
                     Err(e) => {
                         tracing::debug!(error = ?e, "receiving a frame failed");

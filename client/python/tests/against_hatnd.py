@@ -206,6 +206,24 @@ def main(prefix: str) -> None:
     except hc.IncompatibleLayout as e:
         assert "another wire layout" in str(e) and "\n" not in str(e), str(e)
 
+    # Holding the newest frame (a view of it) while more frames queue up is allowed: the next
+    # wait returns a newer one, and the rest once the old one is let go.
+    seq += 1
+    loan = client.loan_snapshot(seq, seq * TICK_NS)
+    loan.push(track_id=1, kind=hc.KIND_CAR, x=1.0, y=3.0, vx=10.0, length=4.5, width=1.8)
+    loan.send()
+    kept = answer(client, seq).points()
+    for _ in range(2):
+        seq += 1
+        loan = client.loan_snapshot(seq, seq * TICK_NS)
+        loan.push(track_id=1, kind=hc.KIND_CAR, x=1.0, y=3.0, vx=10.0, length=4.5, width=1.8)
+        loan.send()
+        time.sleep(0.2)  # both answers queued before the next wait
+    newer = client.wait_next(0.5)
+    assert newer is not None and newer.source_seq > seq - 2, "no newer frame while one is held"
+    del kept, newer
+    assert answer(client, seq).source_seq == seq
+
     # A client holding frames older than its newest gets one clear error, not a reconnect.
     held = []
     try:
