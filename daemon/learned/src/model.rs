@@ -1,4 +1,4 @@
-//! A model directory as served: `config.json` and `weights.bin` (written by `hatn train`),
+//! A model directory as served: `config.json` and `weights.safetensors` (written by `hatn train`),
 //! evaluated by the plain-f32 networks of [`super::net`], and `calibration.json` (written by
 //! `hatn eval --calibrate`) when it has one.
 
@@ -14,7 +14,9 @@ use super::net::{Edn, Increments, Scratch, Sgn, SgnOutput, SgnSizes, Work};
 use super::weights::WeightFile;
 
 pub const CONFIG_FILE: &str = "config.json";
-pub const WEIGHTS_FILE: &str = "weights.bin";
+pub const WEIGHTS_FILE: &str = "weights.safetensors";
+/// The weights of a directory from before `weights.safetensors` ([`WeightFile::load_dir`]).
+pub const LEGACY_WEIGHTS_FILE: &str = "weights.bin";
 
 /// The SGN and EDN of one model directory.
 #[derive(Debug, Clone)]
@@ -38,8 +40,7 @@ impl LearnedModel {
         anyhow::ensure!(dir.is_dir(), "no model directory at {}", dir.display());
         let mut config = HatnConfig::load(&dir.join(CONFIG_FILE))?;
         edit(&mut config);
-        let path = dir.join(WEIGHTS_FILE);
-        let weights = WeightFile::load(&path)?;
+        let (weights, path) = WeightFile::load_dir(dir)?;
         let mut model = Self::from_weights(config, weights)
             .with_context(|| format!("{} does not match {CONFIG_FILE}", path.display()))?;
         model.calibration = Calibration::load(dir)?;

@@ -1,5 +1,7 @@
-//! Writes `weights.bin` (the copy hatnd serves) into a model directory trained before
-//! `hatn train` wrote it: `cargo run --release -p hatn-model --example export_weights -- DIR`
+//! Writes `weights.safetensors` (the copy hatnd serves) from a model directory's burn
+//! checkpoints, for a directory trained before `hatn train` wrote it (one with `weights.bin`
+//! converts with `hatn convert-model` instead):
+//! `cargo run --release -p hatn-model --example export_weights -- DIR`
 
 use std::path::PathBuf;
 

@@ -1,5 +1,6 @@
 //! A trained HATN: config + SGN + EDN, saved as a directory (`config.json`, `sgn.bpk`,
-//! `edn.bpk`, burnpack), and its batched forward pass.
+//! `edn.bpk`, burnpack, and `weights.safetensors`, the copy hatnd serves), and its batched
+//! forward pass.
 
 use std::path::Path;
 
@@ -13,7 +14,7 @@ use hatn_core::learned::config::HatnConfig;
 use hatn_core::learned::features::{EDN_IN, SGN_IN};
 use hatn_core::scene::MAX_NODES;
 
-pub use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
+pub use hatn_core::learned::model::{CONFIG_FILE, LEGACY_WEIGHTS_FILE, WEIGHTS_FILE};
 use hatn_core::learned::weights::WeightFile;
 pub const SGN_FILE: &str = "sgn.bpk";
 pub const EDN_FILE: &str = "edn.bpk";
@@ -190,10 +191,11 @@ impl Hatn {
             .clone()
             .save_file(dir.join(EDN_FILE))
             .map_err(|e| anyhow::anyhow!("writing {}: {e:?}", dir.join(EDN_FILE).display()))?;
-        self.weight_file()?.save(&dir.join(WEIGHTS_FILE))
+        self.weight_file()?.save(&dir.join(WEIGHTS_FILE))?;
+        remove_legacy_weights(dir)
     }
 
-    /// The weights as hatnd serves them (`weights.bin`).
+    /// The weights as hatnd serves them (`weights.safetensors`).
     pub fn weight_file(&self) -> anyhow::Result<WeightFile> {
         let mut w = WeightFile::default();
         self.sgn.export(&mut w)?;
@@ -222,8 +224,7 @@ impl Hatn {
         })?;
         // The linear fallback is not a burn module: it is read back from the served weights.
         let linear = if config.edn.linear {
-            let path = dir.join(WEIGHTS_FILE);
-            let mut w = WeightFile::load(&path)?;
+            let (mut w, path) = WeightFile::load_dir(dir)?;
             Some(take_linear(&mut w).with_context(|| format!("reading {}", path.display()))?)
         } else {
             None
@@ -311,6 +312,18 @@ impl Hatn {
             }
         }
         Ok(out)
+    }
+}
+
+/// Removes `dir`'s `weights.bin` from before, if any: once `weights.safetensors` is written it
+/// no longer matches the directory, and a hatn from before would still serve it.
+pub fn remove_legacy_weights(dir: &Path) -> anyhow::Result<()> {
+    let old = dir.join(LEGACY_WEIGHTS_FILE);
+    match std::fs::remove_file(&old) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(e).with_context(|| format!("removing {}", old.display()))
+        }
+        _ => Ok(()),
     }
 }
 

@@ -6,6 +6,13 @@ static ALLOCATOR: hatn::heap::CountingAllocator = hatn::heap::CountingAllocator;
 
 fn main() -> std::process::ExitCode {
     let cli = hatn::cli::Cli::parse();
+    // Warnings of the libraries (a model directory from before, say) on stderr; daemon mode
+    // prints the same level.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new("warn"))
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .try_init();
     match hatn::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -62,10 +62,11 @@ pub fn run(args: FitLinearArgs) -> anyhow::Result<()> {
     let train = super::train::dataset(&map, &recs, config.train.stride, "train", false);
     anyhow::ensure!(train.n > 0, "no training samples in --tracks");
     let (weight, bias) = fit_linear(&train)?;
-    let weights_path = args.model.join(WEIGHTS_FILE);
-    let mut weights = WeightFile::load(&weights_path)?;
+    // A directory from before (`weights.bin`) is rewritten as safetensors, its old file removed.
+    let (mut weights, _) = WeightFile::load_dir(&args.model)?;
     insert_linear(&mut weights, weight, bias);
-    weights.save(&weights_path)?;
+    weights.save(&args.model.join(WEIGHTS_FILE))?;
+    hatn_model::model::remove_legacy_weights(&args.model)?;
     config.save(&config_path)?;
     eprintln!(
         "linear fallback fitted on {} samples, blend {blend}, written to {}",

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use hatn_core::learned::adapt::MekfConfig;
 
 pub mod bench;
+pub mod convert_model;
 pub mod daemon;
 pub mod demo;
 pub mod eval;
@@ -50,6 +51,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Fit a model directory's linear fallback on its training recordings and set its blend.
     FitLinear(fit_linear::FitLinearArgs),
+    /// Convert a model directory from before (`weights.bin`) to `weights.safetensors`,
+    /// checked bit for bit.
+    ConvertModel(convert_model::ConvertModelArgs),
     /// Simulate a scene, start hatnd, replay it through the client, and summarise.
     Demo(demo::DemoArgs),
     /// Measure the per-tick latency, its stages, memory per vehicle, and the IPC overhead.
@@ -89,6 +93,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Record(a) => record::run(a),
         Command::Train(a) => train::run(a),
         Command::FitLinear(a) => fit_linear::run(a),
+        Command::ConvertModel(a) => convert_model::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Bench(a) => bench::run(a),
     }

@@ -7,3 +7,4 @@ mod model;
 mod serve_parity;
 mod sim_cli;
 mod sim_scenes;
+mod weights;

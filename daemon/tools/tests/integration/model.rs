@@ -17,7 +17,7 @@ use hatn_model::{CpuBackend, Dataset, Hatn, HatnConfig};
 
 /// burn's device seed is one generator per device for the whole process, so tests that
 /// initialise weights take turns (as one `hatn train` process does by construction).
-static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+pub(crate) static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn scene(seed: u64, secs: f64) -> (Map, Recording) {
     let sim = simulate(&SimConfig {
@@ -355,7 +355,7 @@ fn features_come_from_the_past_only() {
     );
 }
 
-/// The served forward pass (plain f32, `weights.bin`) against burn's on the same weights.
+/// The served forward pass (plain f32, `weights.safetensors`) against burn's on the same weights.
 fn assert_served_matches_burn(model: &Hatn, d: &Dataset, idx: &[usize]) {
     use hatn_core::learned::LearnedModel;
     use hatn_core::learned::features::SgnInput;
@@ -449,11 +449,16 @@ fn a_saved_model_serves_from_its_weight_file() {
         .expect("writing the config");
     let err = hatn_core::learned::LearnedModel::load(dir.path()).expect_err("refused");
     assert!(format!("{err:#}").contains("does not match"), "{err:#}");
+    // The old format under the new name is refused by the file's name, with the way out.
     std::fs::write(
         dir.path().join(hatn_model::model::WEIGHTS_FILE),
         b"HATNWTS1\x01",
     )
     .expect("writing");
     let err = hatn_core::learned::LearnedModel::load(dir.path()).expect_err("refused");
-    assert!(format!("{err:#}").contains("weights.bin"), "{err:#}");
+    let err = format!("{err:#}");
+    assert!(
+        err.contains("weights.safetensors") && err.contains("hatn convert-model"),
+        "{err}"
+    );
 }

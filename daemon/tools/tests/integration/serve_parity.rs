@@ -309,7 +309,7 @@ fn the_engine_serves_what_offline_evaluation_predicts() {
 /// from a prior weak enough to move within one short recording.
 fn builtin_with_online_fallback(map: &Map, rec: &Recording) -> LearnedModel {
     use hatn_core::learned::HatnConfig;
-    use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
+    use hatn_core::learned::model::CONFIG_FILE;
     use hatn_core::learned::weights::WeightFile;
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/sim-intersection");
     let mut config = HatnConfig::load(&dir.join(CONFIG_FILE)).expect("the built-in config");
@@ -317,7 +317,7 @@ fn builtin_with_online_fallback(map: &Map, rec: &Recording) -> LearnedModel {
     config.edn.linear_blend = 0.375;
     config.edn.linear_online = true;
     config.edn.linear_prior_m = 2.0;
-    let mut weights = WeightFile::load(&dir.join(WEIGHTS_FILE)).expect("the built-in weights");
+    let (mut weights, _) = WeightFile::load_dir(&dir).expect("the built-in weights");
     let rows = hatn_model::Dataset::build(
         map,
         std::slice::from_ref(rec),
