@@ -23,7 +23,7 @@ use crate::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::data::{ReadOptions, Recording, read_file};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::calibration::CALIBRATION_FILE;
-use hatn_core::learned::model::{CONFIG_FILE, LEGACY_WEIGHTS_FILE};
+use hatn_core::learned::model::{CONFIG_FILE, WEIGHTS_FILE};
 use hatn_core::map::Map;
 
 #[derive(Debug, clap::Args)]
@@ -95,8 +95,8 @@ const BUILTIN_MODEL: [(&str, &[u8]); 3] = [
         include_bytes!("../../models/sim-intersection/config.json"),
     ),
     (
-        LEGACY_WEIGHTS_FILE,
-        include_bytes!("../../models/sim-intersection/weights.bin"),
+        WEIGHTS_FILE,
+        include_bytes!("../../models/sim-intersection/weights.safetensors"),
     ),
     (
         CALIBRATION_FILE,

@@ -209,3 +209,14 @@ fn skip(why: &str) {
         "SKIP numpy_reads_the_weights_as_written: {why}"
     );
 }
+
+/// The built-in model (compiled into `hatn demo`) is served from safetensors, not from a file
+/// of before.
+#[test]
+fn the_built_in_model_is_safetensors() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/sim-intersection");
+    let (_, path) = WeightFile::load_dir(&dir).expect("the built-in weights");
+    assert_eq!(path, dir.join(WEIGHTS_FILE));
+    assert!(!dir.join(LEGACY_WEIGHTS_FILE).exists());
+    LearnedModel::load(&dir).expect("the built-in model loads");
+}
