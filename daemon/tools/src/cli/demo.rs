@@ -96,7 +96,7 @@ const BUILTIN_MODEL: [(&str, &[u8]); 3] = [
     ),
     (
         WEIGHTS_FILE,
-        include_bytes!("../../models/sim-intersection/weights.bin"),
+        include_bytes!("../../models/sim-intersection/weights.safetensors"),
     ),
     (
         CALIBRATION_FILE,
