@@ -35,8 +35,56 @@ pub struct ModelColumn<'a> {
     /// to the next as one hatnd carries it through a replay of them.
     online: Option<OnlineWeight>,
     frame: i64,
-    /// Evidence of the predictions kept at evidence frames, by the frame that completes them.
-    owed: VecDeque<(i64, Evidence)>,
+    owed: OwedEvidence,
+}
+
+/// Evidence for the fallback's online weight from the predictions kept at evidence frames, by
+/// the frame that completes them: folded after that frame, as hatnd folds it after the tick
+/// that observes a prediction's last step.
+#[derive(Debug, Default)]
+struct OwedEvidence(VecDeque<(i64, Evidence)>);
+
+impl OwedEvidence {
+    /// Keeps `unblended` (mode 0 as the EDN alone and the fallback alone, predicted at `frame`
+    /// with `weight`) against its recorded `future`.
+    fn keep(
+        &mut self,
+        frame: i64,
+        [learned, linear]: &[Trajectory; 2],
+        weight: f32,
+        future: &Trajectory,
+    ) {
+        let done = frame + T_F as i64;
+        if self.0.back().is_none_or(|(d, _)| *d != done) {
+            self.0.push_back((done, Evidence::default()));
+        }
+        if let Some((_, e)) = self.0.back_mut() {
+            e.add(learned, linear, weight, future);
+        }
+    }
+
+    /// Folds into `online` the evidence completed before `before` (all of it: `None`).
+    fn settle(&mut self, before: Option<i64>, online: Option<&mut OnlineWeight>) {
+        let Some(online) = online else {
+            return;
+        };
+        while let Some((done, _)) = self.0.front()
+            && before.is_none_or(|f| *done < f)
+        {
+            if let Some((_, e)) = self.0.pop_front() {
+                online.fold(&e);
+            }
+        }
+    }
+}
+
+/// How the fallback is served at `frame`: the weight learned so far, and whether this frame's
+/// predictions are kept as evidence.
+fn serving_at(online: Option<&OnlineWeight>, frame: i64) -> FallbackServing {
+    FallbackServing {
+        weight: online.map(OnlineWeight::weight),
+        keep_unblended: online.is_some() && is_evidence_frame(frame),
+    }
 }
 
 impl<'a> ModelColumn<'a> {
@@ -48,7 +96,7 @@ impl<'a> ModelColumn<'a> {
             modes: ModeSet::default(),
             online: OnlineWeightConfig::of(&model.config.edn).map(OnlineWeight::new),
             frame: i64::MIN,
-            owed: VecDeque::new(),
+            owed: OwedEvidence::default(),
         }
     }
 
@@ -56,31 +104,13 @@ impl<'a> ModelColumn<'a> {
     pub fn fallback_weight(&self) -> Option<f32> {
         served_weight(self.model, self.online.as_ref())
     }
-
-    /// Folds the evidence completed before `frame` (hatnd folds a prediction's evidence after
-    /// the tick that observes its last step).
-    fn settle(&mut self, before: Option<i64>) {
-        let Some(online) = self.online.as_mut() else {
-            return;
-        };
-        while let Some((done, _)) = self.owed.front()
-            && before.is_none_or(|f| *done < f)
-        {
-            if let Some((_, e)) = self.owed.pop_front() {
-                online.fold(&e);
-            }
-        }
-    }
 }
 
 impl LearnedPredictor for ModelColumn<'_> {
     fn begin_frame(&mut self, frame: i64) {
         self.frame = frame;
-        self.settle(Some(frame));
-        self.scratch.fallback = FallbackServing {
-            weight: self.online.as_ref().map(OnlineWeight::weight),
-            keep_unblended: self.online.is_some() && is_evidence_frame(frame),
-        };
+        self.owed.settle(Some(frame), self.online.as_mut());
+        self.scratch.fallback = serving_at(self.online.as_ref(), frame);
     }
 
     fn predict(
@@ -103,15 +133,9 @@ impl LearnedPredictor for ModelColumn<'_> {
         ) {
             return None;
         }
-        if let Some([learned, linear]) = &self.modes.unblended {
+        if let Some(unblended) = &self.modes.unblended {
             let weight = self.scratch.fallback.weight.unwrap_or(0.0);
-            let done = self.frame + T_F as i64;
-            if self.owed.back().is_none_or(|(d, _)| *d != done) {
-                self.owed.push_back((done, Evidence::default()));
-            }
-            if let Some((_, e)) = self.owed.back_mut() {
-                e.add(learned, linear, weight, future);
-            }
+            self.owed.keep(self.frame, unblended, weight, future);
         }
         let modes = self.modes.modes();
         // The weight does not change within a frame (`begin_frame` sets it).
@@ -130,7 +154,7 @@ impl LearnedPredictor for ModelColumn<'_> {
     }
 
     fn end_recording(&mut self) {
-        self.settle(None);
+        self.owed.settle(None, self.online.as_mut());
     }
 }
 
@@ -258,7 +282,7 @@ pub fn score_adaptation(
         s: Scratch::default(),
         routes: ModeBuffers::default(),
         modes: ModeSet::default(),
-        owed: VecDeque::new(),
+        owed: OwedEvidence::default(),
     };
     // Every step of every vehicle with a full history, in time order.
     let mut steps: Vec<(i64, usize, usize)> = rec
@@ -285,7 +309,7 @@ pub fn score_adaptation(
             states[ti] = None;
         }
     }
-    run.settle(None, out);
+    run.owed.settle(None, out.online.as_mut());
 }
 
 /// What [`score_adaptation`] keeps while it goes through one recording.
@@ -297,31 +321,13 @@ struct AdaptationRun<'a> {
     s: Scratch,
     routes: ModeBuffers,
     modes: ModeSet,
-    /// Evidence for the online weight, by the frame that completes it.
-    owed: VecDeque<(i64, Evidence)>,
+    owed: OwedEvidence,
 }
 
 impl AdaptationRun<'_> {
-    /// Folds the evidence completed before `before` (all of it: `None`).
-    fn settle(&mut self, before: Option<i64>, out: &mut AdaptationScores) {
-        let Some(online) = out.online.as_mut() else {
-            return;
-        };
-        while let Some((done, _)) = self.owed.front()
-            && before.is_none_or(|f| *done < f)
-        {
-            if let Some((_, e)) = self.owed.pop_front() {
-                online.fold(&e);
-            }
-        }
-    }
-
     fn begin_frame(&mut self, frame: i64, out: &mut AdaptationScores) {
-        self.settle(Some(frame), out);
-        self.s.fallback = FallbackServing {
-            weight: out.online.as_ref().map(OnlineWeight::weight),
-            keep_unblended: out.online.is_some() && is_evidence_frame(frame),
-        };
+        self.owed.settle(Some(frame), out.online.as_mut());
+        self.s.fallback = serving_at(out.online.as_ref(), frame);
     }
 
     /// One vehicle at one frame: its filter corrected with its newest position, its modes
@@ -363,15 +369,9 @@ impl AdaptationRun<'_> {
             return;
         }
         let truth = future(track, w);
-        if let (Some([learned, linear]), Some(truth)) = (&self.modes.unblended, &truth) {
+        if let (Some(unblended), Some(truth)) = (&self.modes.unblended, &truth) {
             let weight = s.fallback.weight.unwrap_or(0.0);
-            let done = point.frame + T_F as i64;
-            if self.owed.back().is_none_or(|(d, _)| *d != done) {
-                self.owed.push_back((done, Evidence::default()));
-            }
-            if let Some((_, e)) = self.owed.back_mut() {
-                e.add(learned, linear, weight, truth);
-            }
+            self.owed.keep(point.frame, unblended, weight, truth);
         }
         let scored = point.frame.rem_euclid(self.stride) == 0
             && assigned.get(w.track).is_some_and(|a| a.is_some());

@@ -149,40 +149,7 @@ fn matmul_widest(x: &[f32], rows: usize, d_in: usize, w: &[f32], d_out: usize, y
         row_group::<Fused, 2, 64, 32, 16>(x, r, d_in, w, d_out, y);
         r += 2;
     }
-    for r in r..rows {
-        let xr = &x[r * d_in..(r + 1) * d_in];
-        let yr = &mut y[r * d_out..(r + 1) * d_out];
-        // Twelve accumulators where the columns allow (the EDN's gates are 192 wide): one row
-        // has no other independent sums to hide the FMA latency with.
-        let mut o = 0;
-        while o + 192 <= d_out {
-            block::<Fused, 192>(xr, w, d_out, o, yr);
-            o += 192;
-        }
-        while o + 128 <= d_out {
-            block::<Fused, 128>(xr, w, d_out, o, yr);
-            o += 128;
-        }
-        while o + 64 <= d_out {
-            block::<Fused, 64>(xr, w, d_out, o, yr);
-            o += 64;
-        }
-        while o + 32 <= d_out {
-            block::<Fused, 32>(xr, w, d_out, o, yr);
-            o += 32;
-        }
-        while o + 16 <= d_out {
-            block::<Fused, 16>(xr, w, d_out, o, yr);
-            o += 16;
-        }
-        while o + 8 <= d_out {
-            block::<Fused, 8>(xr, w, d_out, o, yr);
-            o += 8;
-        }
-        for (c, y) in yr.iter_mut().enumerate().take(d_out).skip(o) {
-            *y += column_dot::<Fused>(xr, w, d_out, c);
-        }
-    }
+    single_rows::<Fused, true>(x, r, rows, d_in, w, d_out, y);
 }
 
 /// `Σ a_i b_i` with eight partial sums (a single running sum waits on each add and never
@@ -268,7 +235,7 @@ fn matmul_body<M: MulAdd>(
         r += 2;
     }
     if r < rows {
-        single_rows::<M>(x, r, rows, d_in, w, d_out, y);
+        single_rows::<M, false>(x, r, rows, d_in, w, d_out, y);
     }
 }
 
@@ -310,9 +277,9 @@ fn row_group<M: MulAdd, const R: usize, const B: usize, const B2: usize, const B
     }
 }
 
-/// Rows `from .. rows`, one at a time.
+/// Rows `from .. rows`, one at a time; `WIDEST`: with the 512-bit build's wider blocks.
 #[inline(always)]
-fn single_rows<M: MulAdd>(
+fn single_rows<M: MulAdd, const WIDEST: bool>(
     x: &[f32],
     from: usize,
     rows: usize,
@@ -325,9 +292,20 @@ fn single_rows<M: MulAdd>(
         let xr = &x[r * d_in..(r + 1) * d_in];
         let yr = &mut y[r * d_out..(r + 1) * d_out];
         // Output columns in register-sized blocks accumulated over the whole input, so each
-        // output is loaded and stored once rather than once per input.
-        // 64 columns are eight AVX registers: enough independent sums to hide the FMA latency.
+        // output is loaded and stored once rather than once per input. 64 columns are eight
+        // AVX registers: enough independent sums to hide the FMA latency; in 512-bit registers
+        // that takes 128 or, where the columns allow (the EDN's gates are 192 wide), 192.
         let mut o = 0;
+        if WIDEST {
+            while o + 192 <= d_out {
+                block::<M, 192>(xr, w, d_out, o, yr);
+                o += 192;
+            }
+            while o + 128 <= d_out {
+                block::<M, 128>(xr, w, d_out, o, yr);
+                o += 128;
+            }
+        }
         while o + 64 <= d_out {
             block::<M, 64>(xr, w, d_out, o, yr);
             o += 64;
@@ -335,6 +313,10 @@ fn single_rows<M: MulAdd>(
         while o + 32 <= d_out {
             block::<M, 32>(xr, w, d_out, o, yr);
             o += 32;
+        }
+        while WIDEST && o + 16 <= d_out {
+            block::<M, 16>(xr, w, d_out, o, yr);
+            o += 16;
         }
         while o + 8 <= d_out {
             block::<M, 8>(xr, w, d_out, o, yr);

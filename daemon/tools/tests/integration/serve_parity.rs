@@ -111,13 +111,55 @@ fn offline_predictions(
 /// The engine serving `model` on `map`, its vehicles split over two threads as hatnd runs the
 /// model.
 fn two_thread_engine(model: &Arc<LearnedModel>, map: &Arc<Map>) -> Engine<HatnPredictor> {
+    engine_of(HatnPredictor::new(model.clone(), PathCv::default()), map)
+}
+
+/// [`two_thread_engine`] adapting every vehicle with `mekf`.
+fn two_thread_engine_adapting(
+    model: &Arc<LearnedModel>,
+    map: &Arc<Map>,
+    mekf: MekfConfig,
+) -> Engine<HatnPredictor> {
+    engine_of(
+        HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf),
+        map,
+    )
+}
+
+fn engine_of(predictor: HatnPredictor, map: &Arc<Map>) -> Engine<HatnPredictor> {
     let config = EngineConfig {
         threads: 2,
         parallel_min_agents: 2,
         ..EngineConfig::default()
     };
-    let predictor = HatnPredictor::new(model.clone(), PathCv::default());
     Engine::new(config, predictor, Some(map.clone())).expect("engine")
+}
+
+/// `hatn eval --adapt --route inferred` of `rec` (every window `stride` frames apart), its
+/// adapted trajectories kept.
+fn adapted_offline(
+    map: &Map,
+    rec: &Recording,
+    model: &LearnedModel,
+    mekf: MekfConfig,
+    stride: usize,
+) -> AdaptationScores {
+    let mut scores = AdaptationScores {
+        keep_trajectories: true,
+        ..AdaptationScores::default()
+    };
+    let assigned = assign_recording(map, rec);
+    let mut routing = Routing::inferred(map, rec);
+    score_adaptation(
+        &mut routing,
+        &assigned,
+        model,
+        &SceneConfig::default(),
+        mekf,
+        stride,
+        &mut scores,
+    );
+    scores
 }
 
 fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
@@ -180,21 +222,7 @@ fn the_engine_adapts_as_offline_evaluation_does() {
         sigma_r: 1e-4,
         ..MekfConfig::default()
     };
-    let mut scores = AdaptationScores {
-        keep_trajectories: true,
-        ..AdaptationScores::default()
-    };
-    let assigned = assign_recording(&map, &rec);
-    let mut routing = Routing::inferred(&map, &rec);
-    score_adaptation(
-        &mut routing,
-        &assigned,
-        &model,
-        &SceneConfig::default(),
-        mekf,
-        5,
-        &mut scores,
-    );
+    let scores = adapted_offline(&map, &rec, &model, mekf, 5);
     assert!(scores.updates > 100, "{} corrections", scores.updates);
     let offline: HashMap<(u32, i64), Trajectory> = scores
         .trajectories
@@ -220,13 +248,7 @@ fn the_engine_adapts_as_offline_evaluation_does() {
     model.calibration = Some(calibration.clone());
     let model = Arc::new(model);
 
-    let config = EngineConfig {
-        threads: 2,
-        parallel_min_agents: 2,
-        ..EngineConfig::default()
-    };
-    let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
-    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let mut engine = two_thread_engine_adapting(&model, &map, mekf);
     let mut flagged = 0usize;
     let mut served_spreads = Vec::new();
     let mut expected = [0.0f32; T_F];
@@ -382,21 +404,7 @@ fn the_engine_adapts_and_learns_the_fallback_weight_as_offline_evaluation_does()
     let (map, rec) = simulated_recording(23);
     let model = Arc::new(builtin_with_online_fallback(&map, &rec));
     let mekf = MekfConfig::default();
-    let mut scores = AdaptationScores {
-        keep_trajectories: true,
-        ..AdaptationScores::default()
-    };
-    let assigned = assign_recording(&map, &rec);
-    let mut routing = Routing::inferred(&map, &rec);
-    score_adaptation(
-        &mut routing,
-        &assigned,
-        &model,
-        &SceneConfig::default(),
-        mekf,
-        10,
-        &mut scores,
-    );
+    let scores = adapted_offline(&map, &rec, &model, mekf, 10);
     let offline_weight = scores
         .online
         .as_ref()
@@ -414,13 +422,7 @@ fn the_engine_adapts_and_learns_the_fallback_weight_as_offline_evaluation_does()
         .collect();
     assert!(offline.len() > 20, "only {} offline samples", offline.len());
 
-    let config = EngineConfig {
-        threads: 2,
-        parallel_min_agents: 2,
-        ..EngineConfig::default()
-    };
-    let predictor = HatnPredictor::new(model.clone(), PathCv::default()).with_adaptation(mekf);
-    let mut engine = Engine::new(config, predictor, Some(map.clone())).expect("engine");
+    let mut engine = two_thread_engine_adapting(&model, &map, mekf);
     let worst = worst_difference(&mut engine, &rec, &offline, |_, _, _| {});
     assert!(
         worst < 5e-4,
