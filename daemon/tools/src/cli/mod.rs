@@ -23,7 +23,7 @@ pub mod view;
 #[command(
     name = "hatn",
     version,
-    about = "HATN driving-behaviour prediction: inspect, simulate, train, evaluate, replay, render, demo, bench, view, record"
+    about = "HATN driving-behaviour prediction: inspect, render, simulate, evaluate, replay, view, record, train, fit-linear, convert-model, demo, bench"
 )]
 pub struct Cli {
     #[command(subcommand)]
