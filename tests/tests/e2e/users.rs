@@ -130,6 +130,10 @@ fn client_as(s: &Scratch, who: (u32, u32), prefix: &str) -> Output {
         .args(["--exact", &test_name(module_path!(), "users_child_client")])
         .args(["--nocapture", "--test-threads", "1"])
         .env("HATN_E2E_USERS_CHILD", prefix)
+        .env(
+            "HATN_E2E_USERS_ICEORYX2_CONFIG",
+            s.path("config/iceoryx2.toml"),
+        )
         .stdin(Stdio::null())
         .output()
         .unwrap()
@@ -158,6 +162,23 @@ fn users_child_client() {
         return;
     };
     quiet_iceoryx();
+    // The run's own iceoryx2 root, from its absolute path: in a full suite the lookup of
+    // `config/iceoryx2.toml` from the working directory once missed it and the child reported
+    // the default root as another user's.
+    if let Ok(config) = std::env::var("HATN_E2E_USERS_ICEORYX2_CONFIG") {
+        use iceoryx2::prelude::SemanticString as _;
+        let loaded = iceoryx2::prelude::FilePath::new(config.as_bytes())
+            .map_err(|e| format!("{e:?}"))
+            .and_then(|path| {
+                iceoryx2::config::Config::setup_global_config_from_file(&path)
+                    .map(|_| ())
+                    .map_err(|e| format!("{e:?}"))
+            });
+        if let Err(e) = loaded {
+            println!("FAILED loading {config}: {e}");
+            std::process::exit(4);
+        }
+    }
     let mut c = match Client::connect(&ClientConfig {
         timeout: Duration::from_secs(20),
         ..ClientConfig::new(prefix)
