@@ -503,6 +503,38 @@ pub fn answer_to(
     None
 }
 
+/// `python3` when it imports `modules`, run from the temp directory (a source package beside the
+/// tests, e.g. client/python's without its compiled module, cannot shadow the installed one);
+/// otherwise one SKIP line for `test` on the real stderr, naming `what` and how to `install` it.
+pub fn python3_importing(
+    test: &str,
+    modules: &str,
+    what: &str,
+    install: &str,
+) -> Option<&'static str> {
+    use std::io::Write as _;
+    let probe = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .current_dir(std::env::temp_dir())
+        .stdin(Stdio::null())
+        .output();
+    let why = match probe {
+        Ok(o) if o.status.success() => return Some("python3"),
+        Ok(o) => {
+            let why = String::from_utf8_lossy(&o.stderr);
+            let why = why
+                .lines()
+                .last()
+                .map_or(o.status.to_string(), str::to_owned);
+            format!("python3 cannot import {what} ({install}): {why}")
+        }
+        Err(e) => format!("python3 not found ({e})"),
+    };
+    // libtest captures `eprintln!` of passing tests.
+    let _ = writeln!(std::io::stderr(), "SKIP {test}: {why}");
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::test_name;

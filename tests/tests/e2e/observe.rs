@@ -20,39 +20,14 @@ use hatn_e2e::*;
 use hatn_types::{AgentState, PredictionFrame};
 use serde_json::Value;
 
-/// A SKIP line on the real stderr (libtest captures `eprintln!` of passing tests).
-macro_rules! skip {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($arg)*);
-    }};
-}
-
 /// `python3` when it can import `modules`; otherwise says why the test is skipped.
 fn python_with(test: &str, modules: &str) -> Option<&'static str> {
-    let probe = Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .stdin(Stdio::null())
-        .output();
-    match probe {
-        Ok(o) if o.status.success() => Some("python3"),
-        Ok(o) => {
-            let why = String::from_utf8_lossy(&o.stderr);
-            let why = why
-                .lines()
-                .last()
-                .map_or(o.status.to_string(), str::to_owned);
-            skip!(
-                "SKIP {test}: python3 cannot import {modules} \
-                 (pip install -r tests/python/requirements.txt): {why}"
-            );
-            None
-        }
-        Err(e) => {
-            skip!("SKIP {test}: python3 not found ({e})");
-            None
-        }
-    }
+    python3_importing(
+        test,
+        modules,
+        modules,
+        "pip install -r tests/python/requirements.txt",
+    )
 }
 
 /// A child process killed and reaped on drop.

@@ -9,15 +9,6 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-/// A SKIP line on the real stderr: libtest captures `eprintln!` of passing tests, and a skip
-/// must be seen.
-macro_rules! skip {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($arg)*);
-    }};
-}
-
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -31,31 +22,12 @@ fn python_dir() -> PathBuf {
 /// `python3` when it can import the binding and numpy; otherwise prints why the test is
 /// skipped.
 fn python(test: &str) -> Option<&'static str> {
-    let probe = Command::new("python3")
-        .args(["-c", "import numpy, hatn_client._native"])
-        // From a neutral directory: the source package beside the tests has no compiled module.
-        .current_dir(std::env::temp_dir())
-        .stdin(Stdio::null())
-        .output();
-    match probe {
-        Ok(o) if o.status.success() => Some("python3"),
-        Ok(o) => {
-            let why = String::from_utf8_lossy(&o.stderr);
-            let why = why
-                .lines()
-                .last()
-                .map_or(o.status.to_string(), str::to_owned);
-            skip!(
-                "SKIP {test}: python3 cannot import the hatn_client binding \
-                 (pip install ./client/python): {why}"
-            );
-            None
-        }
-        Err(e) => {
-            skip!("SKIP {test}: python3 not found ({e})");
-            None
-        }
-    }
+    python3_importing(
+        test,
+        "numpy, hatn_client._native",
+        "the hatn_client binding",
+        "pip install ./client/python",
+    )
 }
 
 /// A child process killed and reaped on drop (a failing test never leaves one behind).

@@ -658,7 +658,26 @@ pub fn offline_hatn_adapted(
     model: &LearnedModel,
     mekf: MekfConfig,
 ) -> anyhow::Result<ErrorSummary> {
-    let mut scores = AdaptationScores::default();
+    let scores = offline_adaptation(map, recs, model, mekf, DEFAULT_STRIDE, false);
+    anyhow::ensure!(scores.adapted.samples() > 0, "no hatn_adapted samples");
+    Ok(scores.adapted.summary())
+}
+
+/// `hatn eval --adapt --route inferred` of `recs` in turn (one fallback weight through all, as
+/// one hatnd serves them), windows `stride` frames apart; with `keep_trajectories`, every
+/// scored window's adapted trajectory kept.
+pub fn offline_adaptation(
+    map: &Map,
+    recs: &[Recording],
+    model: &LearnedModel,
+    mekf: MekfConfig,
+    stride: usize,
+    keep_trajectories: bool,
+) -> AdaptationScores {
+    let mut scores = AdaptationScores {
+        keep_trajectories,
+        ..AdaptationScores::default()
+    };
     for rec in recs {
         let assigned = assign_recording(map, rec);
         let mut routing = Routing::inferred(map, rec);
@@ -668,12 +687,11 @@ pub fn offline_hatn_adapted(
             model,
             &EvalConfig::default().scene,
             mekf,
-            DEFAULT_STRIDE,
+            stride,
             &mut scores,
         );
     }
-    anyhow::ensure!(scores.adapted.samples() > 0, "no hatn_adapted samples");
-    Ok(scores.adapted.summary())
+    scores
 }
 
 #[cfg(test)]

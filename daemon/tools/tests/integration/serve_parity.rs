@@ -6,13 +6,13 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use hatn::cli::replay::recording_offset_ns;
+use hatn::cli::replay::{offline_adaptation, recording_offset_ns};
 use hatn::sim::{SceneKind, SimConfig, simulate};
 use hatn_core::Trajectory;
 use hatn_core::data::{Recording, windows};
 use hatn_core::engine::{Engine, EngineConfig, HatnPredictor, PathCv, Predictor};
-use hatn_core::eval::learned::{AdaptationScores, ModelColumn, score_adaptation};
-use hatn_core::eval::{LearnedOutput, LearnedPredictor as _, assign_recording, future};
+use hatn_core::eval::learned::{AdaptationScores, ModelColumn};
+use hatn_core::eval::{LearnedOutput, LearnedPredictor as _, future};
 use hatn_core::learned::LearnedModel;
 use hatn_core::learned::adapt::MekfConfig;
 use hatn_core::learned::calibration::Calibration;
@@ -144,22 +144,7 @@ fn adapted_offline(
     mekf: MekfConfig,
     stride: usize,
 ) -> AdaptationScores {
-    let mut scores = AdaptationScores {
-        keep_trajectories: true,
-        ..AdaptationScores::default()
-    };
-    let assigned = assign_recording(map, rec);
-    let mut routing = Routing::inferred(map, rec);
-    score_adaptation(
-        &mut routing,
-        &assigned,
-        model,
-        &SceneConfig::default(),
-        mekf,
-        stride,
-        &mut scores,
-    );
-    scores
+    offline_adaptation(map, std::slice::from_ref(rec), model, mekf, stride, true)
 }
 
 fn distance(served: &[[f32; 2]; T_F], truth: &Trajectory) -> f64 {
